@@ -1,0 +1,99 @@
+"""Pinhole camera maths: back-projection, projection, and intrinsics that follow resizing and cropping.
+
+Conventions: camera x right, y down, z forward; pixel centres at integer coordinates (u = column,
+v = row), as in OpenCV and kornia, so ``grid_sample(..., align_corners=True)`` addresses them exactly.
+"""
+
+from __future__ import annotations
+
+import torch
+from kornia.geometry.camera.perspective import project_points
+from kornia.geometry.depth import depth_to_3d_v2
+
+from ._checks import check_map, check_matrix
+
+__all__ = ["backproject", "project", "pixel_rays", "scale_intrinsics", "resize_intrinsics", "crop_intrinsics"]
+
+
+def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Rays ``X~(p) = K^-1 p`` of every pixel, with z = 1.
+
+    Args:
+        K: (B, 3, 3) intrinsics.
+
+    Returns:
+        (B, 3, H, W) rays.
+    """
+    check_matrix("K", K, 3)
+    ones = K.new_ones(K.shape[0], height, width)
+    return depth_to_3d_v2(ones, K).permute(0, 3, 1, 2)
+
+
+def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """Camera-frame 3D point of every pixel: ``X(p) = D(p) K^-1 p``.
+
+    Args:
+        depth: (B, 1, H, W) z-depth.
+        K: (B, 3, 3) intrinsics at the depth map's resolution.
+
+    Returns:
+        (B, 3, H, W) points.
+
+    Example:
+        >>> K = torch.tensor([[[100., 0., 2.], [0., 100., 1.], [0., 0., 1.]]])
+        >>> backproject(torch.full((1, 1, 3, 5), 2.0), K)[0, :, 1, 2]
+        tensor([0., 0., 2.])
+    """
+    check_map("depth", depth, 1)
+    check_matrix("K", K, 3, batch=depth.shape[0])
+    K = K.expand(depth.shape[0], 3, 3)
+    return depth_to_3d_v2(depth[:, 0], K).permute(0, 3, 1, 2)
+
+
+def project(points: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Project camera-frame points to pixels.
+
+    Args:
+        points: (B, 3, H, W) points.
+        K: (B, 3, 3) intrinsics.
+
+    Returns:
+        pixels (B, H, W, 2) as (u, v), and z (B, 1, H, W). Pixels of points with z <= 0 are meaningless;
+        callers mask them with ``z > 0``.
+    """
+    check_map("points", points, 3)
+    check_matrix("K", K, 3, batch=points.shape[0])
+    pts = points.permute(0, 2, 3, 1)  # (B, H, W, 3)
+    uv = project_points(pts, K.expand(points.shape[0], 3, 3)[:, None, None])
+    return uv, points[:, 2:3]
+
+
+def scale_intrinsics(K: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
+    """Intrinsics after resizing an image by factors (sx, sy) (new size / old size).
+
+    With integer pixel centres and the resampling of cv2.resize / ``F.interpolate(align_corners=False)``,
+    a pixel edge at ``u - 1/2`` maps to ``s (u + 1/2) - 1/2``, so ``f' = s f`` and ``c' = s (c + 1/2) - 1/2``.
+
+    Args:
+        K: (B, 3, 3) or (3, 3) intrinsics.
+    """
+    out = K.clone()
+    out[..., 0, 0] = K[..., 0, 0] * sx
+    out[..., 0, 1] = K[..., 0, 1] * sx
+    out[..., 1, 1] = K[..., 1, 1] * sy
+    out[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
+    out[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
+    return out
+
+
+def resize_intrinsics(K: torch.Tensor, old_hw: tuple[int, int], new_hw: tuple[int, int]) -> torch.Tensor:
+    """Intrinsics for an image resized from ``old_hw`` = (H, W) to ``new_hw``; see :func:`scale_intrinsics`."""
+    return scale_intrinsics(K, new_hw[1] / old_hw[1], new_hw[0] / old_hw[0])
+
+
+def crop_intrinsics(K: torch.Tensor, top: int, left: int) -> torch.Tensor:
+    """Intrinsics after cropping an image so that pixel (left, top) becomes (0, 0)."""
+    out = K.clone()
+    out[..., 0, 2] = K[..., 0, 2] - left
+    out[..., 1, 2] = K[..., 1, 2] - top
+    return out

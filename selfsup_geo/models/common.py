@@ -1,0 +1,42 @@
+"""Small helpers shared by the nets: input checks, input normalisation, conv blocks."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+# ImageNet-like statistics; the nets are trained from scratch, so these only need to centre the input
+# roughly (monodepth2 uses the same constants).
+IMAGE_MEAN = 0.45
+IMAGE_STD = 0.225
+
+
+def check_image(image: torch.Tensor, name: str = "image", channels: int = 3) -> None:
+    """Raise a ``ValueError`` unless ``image`` is a float tensor of shape (B, channels, H, W)."""
+    if not isinstance(image, torch.Tensor):
+        raise ValueError(f"{name} must be a torch.Tensor of shape (B, {channels}, H, W), got {type(image)}")
+    if image.ndim != 4 or image.shape[1] != channels:
+        raise ValueError(
+            f"{name} must have shape (B, {channels}, H, W) with values in [0, 1], got {tuple(image.shape)}"
+        )
+    if not image.is_floating_point():
+        raise ValueError(f"{name} must be a float tensor in [0, 1], got dtype {image.dtype}")
+
+
+def normalize_image(image: torch.Tensor) -> torch.Tensor:
+    """Map an image in [0, 1] to roughly zero mean, unit variance: (x - 0.45) / 0.225."""
+    return (image - IMAGE_MEAN) / IMAGE_STD
+
+
+def conv_bn_relu(in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1) -> nn.Sequential:
+    """Conv (no bias, BN follows) + BatchNorm + ReLU, 'same' padding for odd kernels."""
+    return nn.Sequential(
+        nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding=kernel_size // 2, bias=False),
+        nn.BatchNorm2d(out_channels),
+        nn.ReLU(inplace=True),
+    )
+
+
+def unknown_name_error(kind: str, name: str, options) -> ValueError:
+    """A ``ValueError`` naming the bad option and listing the valid ones."""
+    return ValueError(f"unknown {kind} {name!r}; available: {', '.join(sorted(options))}")

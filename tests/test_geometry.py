@@ -1,0 +1,202 @@
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+from scipy.spatial.transform import Rotation
+
+from _analytic import inverse_depth_of_plane, kitti_like_K, plane_normal, render_plane
+from selfsup_geo.geometry import (
+    backproject,
+    crop_intrinsics,
+    inverse_warp,
+    invert_pose,
+    normals_from_depth,
+    pose_vec_to_mat,
+    project,
+    resize_intrinsics,
+    rotate_normals,
+    stereo_transform,
+)
+
+H, W = 48, 160
+
+
+def angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.rad2deg(torch.arccos((a * b).sum(1).clamp(-1, 1)))
+
+
+def test_backproject_project_round_trip():
+    K = kitti_like_K(H, W, batch=2)
+    depth = torch.rand(2, 1, H, W, dtype=torch.float64) * 30 + 1
+    pixels, z = project(backproject(depth, K), K)
+    v, u = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64), indexing="ij")
+    assert torch.allclose(pixels[..., 0], u.expand(2, H, W), atol=1e-9)
+    assert torch.allclose(pixels[..., 1], v.expand(2, H, W), atol=1e-9)
+    assert torch.allclose(z, depth)
+
+
+def test_backproject_follows_camera_convention():
+    K = kitti_like_K(H, W)
+    points = backproject(torch.full((1, 1, H, W), 10.0, dtype=torch.float64), K)
+    # x grows to the right, y grows downwards, z is the depth.
+    assert points[0, 0, 0, -1] > 0 > points[0, 0, 0, 0]
+    assert points[0, 1, -1, 0] > 0 > points[0, 1, 0, 0]
+    assert torch.all(points[0, 2] == 10.0)
+
+
+def test_pose_vec_to_mat_matches_rodrigues():
+    torch.manual_seed(0)
+    vec = torch.randn(5, 6, dtype=torch.float64)
+    vec[0, 3:] = 0.0  # identity rotation
+    vec[1, 3:] = 1e-5  # Taylor branch
+    T = pose_vec_to_mat(vec)
+    R_ref = torch.from_numpy(Rotation.from_rotvec(vec[:, 3:].numpy()).as_matrix())
+    assert torch.allclose(T[:, :3, :3], R_ref, atol=1e-12)
+    assert torch.allclose(T[:, :3, 3], vec[:, :3])
+    assert torch.all(T[:, 3] == torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64))
+
+
+@pytest.mark.parametrize("rotation", [0.0, 1e-5, 0.3])
+def test_pose_vec_to_mat_gradients_reach_all_six_inputs(rotation):
+    vec = torch.full((1, 6), rotation, dtype=torch.float64)
+    vec[:, :3] = torch.tensor([0.2, -0.1, 1.0])
+    vec.requires_grad_(True)
+    assert torch.autograd.gradcheck(pose_vec_to_mat, (vec,))
+    jac = torch.autograd.functional.jacobian(lambda v: pose_vec_to_mat(v)[:, :3, :], vec)
+    per_input = jac.reshape(12, 6).abs().sum(0)
+    assert torch.all(per_input > 1e-3), per_input
+
+
+def test_invert_pose_round_trip():
+    T = pose_vec_to_mat(torch.randn(3, 6, dtype=torch.float64))
+    eye = torch.eye(4, dtype=torch.float64).expand(3, 4, 4)
+    assert torch.allclose(invert_pose(T) @ T, eye, atol=1e-12)
+
+
+def test_stereo_transform_moves_points_left_in_the_right_camera():
+    T = stereo_transform(0.54, batch_size=2, dtype=torch.float64)
+    point = torch.tensor([1.0, 0.0, 10.0, 1.0], dtype=torch.float64)
+    assert torch.allclose(T[0] @ point, torch.tensor([0.46, 0.0, 10.0, 1.0], dtype=torch.float64))
+    assert T.shape == (2, 4, 4)
+
+
+def _warp_error(T_tgt_to_src: torch.Tensor, T_used: torch.Tensor, normal, dist=8.0):
+    K = kitti_like_K(H, W)
+    target, depth = render_plane(normal, dist, K, H, W)
+    source, _ = render_plane(normal, dist, K, H, W, T_ref_to_cam=T_tgt_to_src)
+    warped, valid = inverse_warp(source, depth, T_used[None], K)
+    assert valid.float().mean() > 0.5
+    err = (warped - target).abs().mean(1, keepdim=True)[valid]
+    return err.mean().item()
+
+
+@pytest.mark.parametrize("tilt,yaw", [(0.0, 0.0), (60.0, 0.0), (10.0, 35.0)])
+def test_inverse_warp_reproduces_target_for_stereo_pair(tilt, yaw):
+    T = stereo_transform(0.54, dtype=torch.float64)[0]
+    normal = plane_normal(tilt, yaw)
+    assert _warp_error(T, T, normal) < 0.01
+    # The wrong baseline sign (right camera on the left) must not pass.
+    assert _warp_error(T, stereo_transform(-0.54, dtype=torch.float64)[0], normal) > 0.02
+
+
+def test_inverse_warp_reproduces_target_for_known_motion():
+    T = pose_vec_to_mat(torch.tensor([[0.1, 0.02, -0.9, 0.01, 0.04, -0.005]], dtype=torch.float64))[0]
+    normal = plane_normal(20.0, 15.0)
+    assert _warp_error(T, T, normal) < 0.01
+    assert _warp_error(T, invert_pose(T[None])[0], normal) > 0.02  # transposed pose fails
+
+
+def test_inverse_warp_validity_mask():
+    K = kitti_like_K(H, W)
+    depth = torch.full((1, 1, H, W), 5.0, dtype=torch.float64)
+    src = torch.rand(1, 3, H, W, dtype=torch.float64)
+    # Shift by exactly 4 pixels to the left: u' = u - 4 for a right camera 4 px of disparity away.
+    baseline = 4 * 5.0 / K[0, 0, 0].item()
+    warped, valid = inverse_warp(src, depth, stereo_transform(baseline, dtype=torch.float64), K)
+    assert not valid[..., :4].any() and valid[..., 4:].all()
+    assert torch.allclose(warped[..., 4:], src[..., :-4], atol=1e-9)  # no off-by-one pixel
+    # Points behind the source camera are invalid.
+    behind = torch.eye(4, dtype=torch.float64)[None].clone()
+    behind[0, 2, 3] = -10.0
+    assert not inverse_warp(src, depth, behind, K)[1].any()
+    # Unknown depth (0) is invalid.
+    assert not inverse_warp(src, torch.zeros_like(depth), torch.eye(4, dtype=torch.float64)[None], K)[1].any()
+
+
+def test_inverse_warp_gradcheck():
+    K = kitti_like_K(6, 8)
+    src = torch.rand(1, 2, 6, 8, dtype=torch.float64, requires_grad=True)
+    depth = (torch.rand(1, 1, 6, 8, dtype=torch.float64) + 4).requires_grad_(True)
+    # A generic pose: with ty = 0 every sample lands on an integer row, where bilinear sampling has a kink.
+    vec = torch.tensor([[0.1, 0.013, 0.05, 0.007, 0.01, 0.003]], dtype=torch.float64, requires_grad=True)
+    fn = lambda s, d, v: inverse_warp(s, d, pose_vec_to_mat(v), K)[0]  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (src, depth, vec), atol=1e-6)
+
+
+@pytest.mark.parametrize("tilt,yaw", [(70.0, 0.0), (15.0, 40.0), (-30.0, -20.0)])
+def test_normals_from_depth_of_slanted_plane(tilt, yaw):
+    K = kitti_like_K(H, W)
+    normal = plane_normal(tilt, yaw)
+    _, depth = render_plane(normal, 6.0, K, H, W)
+    assert (depth > 0).all()
+    n = normals_from_depth(depth, K)
+    err = angle_deg(n, normal.view(1, 3, 1, 1))[:, 2:-2, 2:-2]
+    assert err.max() < 0.5
+    assert ((n * backproject(depth, K)).sum(1) < 0).all()  # facing the camera
+
+
+def test_normals_from_depth_fronto_parallel():
+    K = kitti_like_K(H, W, dtype=torch.float32)
+    n = normals_from_depth(torch.full((2, 1, H, W), 7.0), K.expand(2, 3, 3))
+    assert torch.allclose(n, torch.tensor([0.0, 0.0, -1.0]).view(1, 3, 1, 1).expand_as(n), atol=1e-6)
+
+
+def test_normals_from_depth_gradcheck():
+    K = kitti_like_K(5, 7)
+    normal = plane_normal(30.0, 10.0)
+    depth = (1.0 / inverse_depth_of_plane(normal, 5.0, K, 5, 7)).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda d: normals_from_depth(d, K), (depth,))
+
+
+def test_rotate_normals_round_trip_and_sign():
+    R = pose_vec_to_mat(torch.tensor([[0, 0, 0, 0.0, math.pi / 2, 0]], dtype=torch.float64))
+    n = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64).view(1, 3, 1, 1).expand(1, 3, 2, 2)
+    turned = rotate_normals(n, R)
+    # A quarter turn about +y (right-hand rule) maps -z to -x.
+    assert torch.allclose(turned[0, :, 0, 0], torch.tensor([-1.0, 0.0, 0.0], dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(rotate_normals(turned, invert_pose(R)), n, atol=1e-12)
+
+
+def test_resize_intrinsics_follow_the_image():
+    K = kitti_like_K(96, 320)
+    normal = plane_normal(50.0, 10.0)
+    full, _ = render_plane(normal, 6.0, K, 96, 320, freq=0.6)
+    half = F.interpolate(full, size=(48, 160), mode="bilinear", align_corners=False, antialias=True)
+    direct, _ = render_plane(normal, 6.0, resize_intrinsics(K, (96, 320), (48, 160)), 48, 160, freq=0.6)
+    err = (half - direct).abs()[..., 4:-4, 4:-4].mean()
+    # Scaling the principal point naively (c' = s c) misplaces the image by a quarter pixel.
+    naive_K = K.clone()
+    naive_K[:, :2] *= 0.5
+    naive, _ = render_plane(normal, 6.0, naive_K, 48, 160, freq=0.6)
+    naive_err = (half - naive).abs()[..., 4:-4, 4:-4].mean()
+    assert err < 0.5 * naive_err, (err, naive_err)
+
+
+def test_crop_intrinsics_follow_the_image():
+    K = kitti_like_K(H, W)
+    normal = plane_normal(40.0, -10.0)
+    full, depth = render_plane(normal, 6.0, K, H, W)
+    crop, crop_depth = render_plane(normal, 6.0, crop_intrinsics(K, top=5, left=9), H - 10, W - 20)
+    assert torch.allclose(crop, full[..., 5:H - 5, 9:W - 11], atol=1e-12)
+    assert torch.allclose(crop_depth, depth[..., 5:H - 5, 9:W - 11], atol=1e-12)
+
+
+def test_bad_shapes_name_the_argument():
+    K = kitti_like_K(H, W)
+    with pytest.raises(ValueError, match="depth must have shape"):
+        backproject(torch.ones(1, H, W, dtype=torch.float64), K)
+    with pytest.raises(ValueError, match="K must have shape"):
+        backproject(torch.ones(1, 1, H, W, dtype=torch.float64), torch.eye(4)[None])
+    with pytest.raises(ValueError, match=r"\(B, 6\)"):
+        pose_vec_to_mat(torch.zeros(2, 7))
