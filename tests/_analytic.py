@@ -68,3 +68,30 @@ def render_plane(normal: torch.Tensor, dist: float, K: torch.Tensor, height: int
 def inverse_depth_of_plane(normal: torch.Tensor, dist: float, K: torch.Tensor, height: int, width: int):
     """(1, 1, H, W) exact inverse depth of the plane: 1/z = -<n, K^-1 p> / dist, affine in the pixel."""
     return (-torch.einsum("c,chw->hw", normal, rays(K, height, width)) / dist)[None, None]
+
+
+def plane_sequence(height: int = 32, width: int = 96, tilt: float = 35.0, yaw: float = 15.0, dist: float = 6.0,
+                   motion=(0.05, 0.01, -0.8, 0.01, 0.03, -0.004), baseline: float = 0.54, freq: float = 1.5):
+    """Two consecutive stereo pairs of a textured plane with the exact predictions a perfect net would make.
+
+    Returns a dict with the batch keys (``image``, ``image_stereo``, ``image_prev``, ``K``, ``T_stereo``,
+    ``T_t_to_prev``) and exact ``inv_depth``, ``inv_depth_prev``, ``normals``, ``normals_prev`` in float64,
+    where inverse depths are stored so that ``1 / (inv_depth + 1e-4)`` is the true depth.
+    """
+    from selfsup_geo.geometry import pose_vec_to_mat, stereo_transform
+
+    K = kitti_like_K(height, width)
+    n = plane_normal(tilt, yaw)
+    T_stereo = stereo_transform(baseline, dtype=torch.float64)
+    T_prev = pose_vec_to_mat(torch.tensor([motion], dtype=torch.float64))
+    image, depth = render_plane(n, dist, K, height, width, freq=freq)
+    image_stereo, _ = render_plane(n, dist, K, height, width, T_ref_to_cam=T_stereo[0], freq=freq)
+    image_prev, depth_prev = render_plane(n, dist, K, height, width, T_ref_to_cam=T_prev[0], freq=freq)
+    n_prev = T_prev[0, :3, :3] @ n
+    return {
+        "image": image, "image_stereo": image_stereo, "image_prev": image_prev, "K": K,
+        "T_stereo": T_stereo, "T_t_to_prev": T_prev,
+        "inv_depth": 1.0 / depth - 1e-4, "inv_depth_prev": 1.0 / depth_prev - 1e-4,
+        "normals": n.view(1, 3, 1, 1).expand(1, 3, height, width).clone(),
+        "normals_prev": n_prev.view(1, 3, 1, 1).expand(1, 3, height, width).clone(),
+    }

@@ -6,11 +6,14 @@ normals are unit and face the camera.
 """
 
 from .camera import backproject, crop_intrinsics, pixel_rays, project, resize_intrinsics, scale_intrinsics
+from .depth import INV_DEPTH_EPS, inv_depth_to_depth
 from .normals import normals_from_depth, orient_to_camera, rotate_normals
 from .pose import invert_pose, pose_vec_to_mat, stereo_transform, transform_points_map
 from .warp import inverse_warp, project_to_source, sample
 
 __all__ = [
+    "INV_DEPTH_EPS",
+    "inv_depth_to_depth",
     "backproject",
     "crop_intrinsics",
     "inverse_warp",

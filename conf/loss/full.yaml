@@ -1,0 +1,11 @@
+# Stereo + Normal + Temporal, the paper's full model (Table I, last row).
+# Weights [l1..l6] = [1, 13, 1, 0.7, 1, 0.01] (paper, Implementation Details).
+_target_: selfsup_geo.losses.CompositeLoss
+_recursive_: false
+terms:
+  photometric: {weight: 1.0, stereo: true, temporal: true, ssim_weight: 0.0}   # L_P
+  depth_normal: {weight: 13.0, alpha: 1.0, beta: 1.0}                         # L_DN
+  normal_direction: {weight: 1.0, detach_target: false}                       # L_N
+  normal_smoothness: {weight: 0.7}                                            # L_NS
+  depth_temporal: {weight: 1.0}                                               # L_DC
+  normal_temporal: {weight: 0.01}                                             # L_NC

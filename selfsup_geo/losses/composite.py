@@ -1,0 +1,180 @@
+"""CompositeLoss: a weighted sum of loss terms chosen by name from a (Hydra) config.
+
+    L = l1 L_P + l2 L_DN + l3 L_N + l4 L_NS + l5 L_DC + l6 L_NC   (paper Eq. "final_loss")
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import torch
+from hydra.utils import get_class
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from torch import nn
+
+from .base import LossTerm, TermOutput, available_terms
+
+__all__ = ["CompositeLoss", "CompositeOutput", "LossConfigError"]
+
+
+class LossConfigError(ValueError):
+    """A loss config names an unknown term or option, or gives a bad weight."""
+
+
+@dataclass
+class CompositeOutput:
+    """Everything a loss evaluation produced.
+
+    Attributes:
+        total: scalar, the weighted sum that is optimised.
+        weighted: term name -> weighted scalar (``weight * value``), what is logged as ``loss_<name>``.
+        raw: term name -> unweighted scalar.
+        maps: term name -> (B, 1, H, W) per-pixel map (unweighted, detached), for terms that have one.
+    """
+
+    total: torch.Tensor
+    weighted: dict[str, torch.Tensor] = field(default_factory=dict)
+    raw: dict[str, torch.Tensor] = field(default_factory=dict)
+    maps: dict[str, torch.Tensor] = field(default_factory=dict)
+
+    def log_dict(self, prefix: str) -> dict[str, torch.Tensor]:
+        """``{prefix}/loss`` and ``{prefix}/loss_<term>`` for every term, detached."""
+        out = {f"{prefix}/loss": self.total.detach()}
+        out.update({f"{prefix}/loss_{k}": v.detach() for k, v in self.weighted.items()})
+        return out
+
+
+def _options(cls: type) -> dict[str, inspect.Parameter]:
+    params = inspect.signature(cls.__init__).parameters
+    return {k: p for k, p in params.items() if k != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+
+
+def _check_weight(name: str, weight: Any) -> float:
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not math.isfinite(weight) or weight < 0:
+        raise LossConfigError(f"loss term {name!r}: weight must be a finite number >= 0, got {weight!r}")
+    return float(weight)
+
+
+def _resolve_class(name: str, spec: dict) -> type[LossTerm]:
+    target = spec.pop("_target_", None)
+    if target is not None:
+        try:
+            cls = get_class(target)
+        except Exception as err:  # hydra raises ImportError or ValueError depending on the failure
+            raise LossConfigError(f"loss term {name!r}: cannot import _target_ {target!r}: {err}") from err
+        if not (isinstance(cls, type) and issubclass(cls, LossTerm)):
+            raise LossConfigError(f"loss term {name!r}: _target_ {target!r} is not a LossTerm subclass")
+        return cls
+    key = spec.pop("term", name)
+    registry = available_terms()
+    if key not in registry:
+        raise LossConfigError(f"unknown loss term {key!r}; available terms: {', '.join(registry)} "
+                              "(or give `_target_: package.module.Class` for your own LossTerm)")
+    return registry[key]
+
+
+def _inputs_of(term: LossTerm) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Names the term's forward takes: (required, optional)."""
+    params = inspect.signature(term.forward).parameters.values()
+    named = [p for p in params if p.kind == p.KEYWORD_ONLY or p.kind == p.POSITIONAL_OR_KEYWORD]
+    required = tuple(p.name for p in named if p.default is p.empty)
+    optional = tuple(p.name for p in named if p.default is not p.empty)
+    return required, optional
+
+
+class CompositeLoss(nn.Module):
+    """The total loss: named terms, each with a weight and its own options.
+
+    Args:
+        terms: mapping ``name -> {weight: float, <options of the term>}``. The term class is the registered
+            term called ``name``, or ``term: <registered name>`` (to use one class twice under two names), or
+            ``_target_: package.module.Class`` for a LossTerm of your own. A list of such mappings, each with a
+            ``name`` key, is accepted too. ``enabled: false`` drops a term (handy in sweeps).
+
+    Example (conf/loss/full.yaml)::
+
+        _target_: selfsup_geo.losses.CompositeLoss
+        _recursive_: false
+        terms:
+          photometric: {weight: 1.0}
+          depth_normal: {weight: 13.0, alpha: 1.0, beta: 1.0}
+
+    ``forward(inputs)`` takes one dict with the batch and the predictions (``image``, ``inv_depth``, ``K``,
+    ...) and gives each term the entries its ``forward`` names.
+    """
+
+    def __init__(self, terms: Mapping[str, Mapping[str, Any]] | list):
+        super().__init__()
+        if isinstance(terms, (DictConfig, ListConfig)):
+            terms = OmegaConf.to_container(terms, resolve=True)
+        if isinstance(terms, list):
+            terms = self._from_list(terms)
+        if not isinstance(terms, Mapping) or not terms:
+            raise LossConfigError(f"loss `terms` must be a non-empty mapping name -> options, got {terms!r}")
+        self.terms = nn.ModuleDict()
+        self.weights: dict[str, float] = {}
+        for name, spec in terms.items():
+            spec = dict(spec or {})
+            if not spec.pop("enabled", True):
+                continue
+            if "weight" not in spec:
+                raise LossConfigError(f"loss term {name!r} has no `weight`")
+            weight = _check_weight(name, spec.pop("weight"))
+            cls = _resolve_class(name, spec)
+            options = _options(cls)
+            unknown = sorted(set(spec) - set(options))
+            if unknown:
+                raise LossConfigError(f"loss term {name!r} ({cls.__name__}): unknown option(s) {unknown}; "
+                                      f"options are: weight, {', '.join(options) or '(none)'}")
+            self.terms[name] = cls(**spec)
+            self.weights[name] = weight
+        if not self.terms:
+            raise LossConfigError("every loss term is disabled; enable at least one")
+        self._inputs = {name: _inputs_of(term) for name, term in self.terms.items()}
+
+    @staticmethod
+    def _from_list(items: list) -> dict:
+        out = {}
+        for item in items:
+            item = dict(item)
+            if "name" not in item:
+                raise LossConfigError(f"each loss term in a list needs a `name`, got {item!r}")
+            out[item.pop("name")] = item
+        return out
+
+    @property
+    def required_inputs(self) -> set[str]:
+        """Every input name some term needs: lets a model skip predictions that no term uses."""
+        names: set[str] = set()
+        for name, (required, optional) in self._inputs.items():
+            names.update(required)
+            names.update(optional)
+        return names
+
+    def forward(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:
+        """Evaluate every term on ``inputs`` and add them up with their weights."""
+        out = CompositeOutput(total=None)  # type: ignore[arg-type]
+        total = None
+        for name, term in self.terms.items():
+            required, optional = self._inputs[name]
+            missing = [k for k in required if k not in inputs]
+            if missing:
+                raise KeyError(f"loss term {name!r} needs {missing}, which the inputs lack "
+                               f"(inputs have: {', '.join(sorted(inputs))})")
+            kwargs = {k: inputs[k] for k in (*required, *optional) if k in inputs}
+            result = term(**kwargs)
+            if not isinstance(result, TermOutput):
+                result = TermOutput(result)
+            weighted = self.weights[name] * result.loss
+            out.raw[name], out.weighted[name] = result.loss, weighted
+            if result.map is not None:
+                out.maps[name] = result.map
+            total = weighted if total is None else total + weighted
+        out.total = total
+        return out
+
+    def extra_repr(self) -> str:
+        return ", ".join(f"{k}={w:g}" for k, w in self.weights.items())

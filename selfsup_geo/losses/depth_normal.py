@@ -1,0 +1,78 @@
+"""L_DN: consistency of predicted inverse depth and predicted normals (Weerasekera et al., 2017)."""
+
+from __future__ import annotations
+
+import torch
+
+from ..geometry import INV_DEPTH_EPS, pixel_rays
+from ..geometry._checks import check_map, check_matrix, check_same_hw
+from .base import LossTerm, TermOutput, gradient_magnitude_weight, pad_to_full, register_term
+
+__all__ = ["depth_normal_residuals", "depth_normal_consistency", "DepthNormalConsistency"]
+
+
+def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor):
+    """``|D_inv(p) c_pq - D_inv(q) c_pp|`` for q the right neighbour and the one below.
+
+    ``c_pq = <N(p), X~(q)>``, ``c_pp = <N(p), X~(p)>``, ``X~ = K^-1 p``. The inverse depth used is
+    ``1/D = D_inv + 1e-4``, the one the depth is made from, so an exact plane gives exactly zero.
+
+    Returns:
+        (B, 1, H, W-1) and (B, 1, H-1, W) residuals at pixel p.
+    """
+    H, W = inv_depth.shape[-2:]
+    rays = pixel_rays(K.to(normals.dtype), H, W)
+    inv = inv_depth + INV_DEPTH_EPS
+    c_pp = (normals * rays).sum(1, keepdim=True)
+    c_pq_right = (normals[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
+    c_pq_below = (normals[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
+    right = (inv[..., :, :-1] * c_pq_right - inv[..., :, 1:] * c_pp[..., :, :-1]).abs()
+    below = (inv[..., :-1, :] * c_pq_below - inv[..., 1:, :] * c_pp[..., :-1, :]).abs()
+    return right, below
+
+
+def _depth_normal(inv_depth, normals, K, image, alpha, beta):
+    check_map("inv_depth", inv_depth, 1)
+    check_map("normals", normals, 3)
+    check_matrix("K", K, 3, batch=inv_depth.shape[0])
+    check_same_hw(inv_depth=inv_depth, normals=normals, image=image)
+    right, below = depth_normal_residuals(inv_depth, normals, K)
+    G = gradient_magnitude_weight(image, alpha, beta)
+    right, below = G[..., :, :-1] * right, G[..., :-1, :] * below
+    return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
+
+
+def depth_normal_consistency(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor,
+                             image: torch.Tensor, alpha: float = 1.0, beta: float = 1.0) -> torch.Tensor:
+    """L_DN = G(p) sum_{p, q in N(p)} |D_inv(p) c_pq - D_inv(q) c_pp|,  G(p) = exp(-alpha |grad I(p)|^beta)
+
+    (paper Eq. "energy_normal"; N(p) = the right neighbour and the one below). Each neighbour's residual
+    is averaged over the pixels that have that neighbour, and the two means are added. With N = (0, 0, -1)
+    it equals :func:`~selfsup_geo.losses.inverse_depth_smoothness` with the same alpha and beta.
+
+    Args:
+        inv_depth: (B, 1, H, W) predicted inverse depth.
+        normals: (B, 3, H, W) predicted unit normals, camera frame, facing the camera.
+        K: (B, 3, 3) intrinsics at this resolution.
+        image: (B, 3, H, W) reference image for the edge weight.
+
+    Returns:
+        Scalar.
+    """
+    return _depth_normal(inv_depth, normals, K, image, alpha, beta)[0]
+
+
+@register_term("depth_normal")
+class DepthNormalConsistency(LossTerm):
+    """L_DN, inverse-depth / normal consistency; see :func:`depth_normal_consistency`.
+
+    Args:
+        alpha, beta: edge weight ``exp(-alpha |grad I|^beta)``; the paper uses 1 and 1.
+    """
+
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0):
+        super().__init__()
+        self.alpha, self.beta = float(alpha), float(beta)
+
+    def forward(self, *, inv_depth, normals, K, image) -> TermOutput:
+        return TermOutput(*_depth_normal(inv_depth, normals, K, image, self.alpha, self.beta))

@@ -1,0 +1,101 @@
+"""Edge-aware smoothness priors: L_NS on normals, and the baseline's inverse-depth smoothness."""
+
+from __future__ import annotations
+
+import torch
+
+from ..geometry._checks import check_map, check_same_hw
+from .base import (LossTerm, TermOutput, directional_edge_weights, forward_differences,
+                   gradient_magnitude_weight, pad_to_full, register_term)
+
+__all__ = ["normal_smoothness", "NormalSmoothness", "inverse_depth_smoothness", "InverseDepthSmoothness"]
+
+
+def _normal_smoothness(normals, image):
+    check_map("normals", normals, 3)
+    check_same_hw(normals=normals, image=image)
+    dx, dy = forward_differences(normals)
+    wx, wy = directional_edge_weights(image)
+    right = dx.abs().sum(1, keepdim=True) * wx
+    below = dy.abs().sum(1, keepdim=True) * wy
+    return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
+
+
+def normal_smoothness(normals: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+    """L_NS = sum_p |d_x N(p)| e^{-|d_x I(p)|} + |d_y N(p)| e^{-|d_y I(p)|}   (paper Eq. "normal_smooth")
+
+    Forward differences; ``|d N|`` is the L1 norm over the three components, ``|d I|`` the mean over colour
+    channels. Each direction is averaged over its pixels and the two means are added.
+
+    Args:
+        normals: (B, 3, H, W) predicted normals.
+        image: (B, 3, H, W) reference image.
+
+    Returns:
+        Scalar.
+    """
+    return _normal_smoothness(normals, image)[0]
+
+
+@register_term("normal_smoothness")
+class NormalSmoothness(LossTerm):
+    """L_NS, edge-aware normal smoothness; see :func:`normal_smoothness`."""
+
+    def forward(self, *, normals, image) -> TermOutput:
+        return TermOutput(*_normal_smoothness(normals, image))
+
+
+_WEIGHTINGS = ("gradient_magnitude", "directional")
+
+
+def _inverse_depth_smoothness(inv_depth, image, alpha, beta, weighting):
+    check_map("inv_depth", inv_depth, 1)
+    check_same_hw(inv_depth=inv_depth, image=image)
+    dx, dy = forward_differences(inv_depth)
+    if weighting == "gradient_magnitude":
+        G = gradient_magnitude_weight(image, alpha, beta)
+        wx, wy = G[..., :, :-1], G[..., :-1, :]
+    elif weighting == "directional":
+        wx, wy = directional_edge_weights(image)
+    else:
+        raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
+    right, below = dx.abs() * wx, dy.abs() * wy
+    return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
+
+
+def inverse_depth_smoothness(inv_depth: torch.Tensor, image: torch.Tensor, alpha: float = 1.0,
+                             beta: float = 1.0, weighting: str = "gradient_magnitude") -> torch.Tensor:
+    """The baseline prior: G(p) sum_{q in N(p)} |D_inv(q) - D_inv(p)| (Garg, Godard, Zhan et al.).
+
+    With ``weighting="gradient_magnitude"`` the weight is L_DN's ``G(p) = exp(-alpha |grad I(p)|^beta)`` on the
+    same right/below neighbours, which is exactly what L_DN reduces to for N = (0, 0, -1) (paper, end of
+    Sec. "Depth-Normal Consistency"). ``weighting="directional"`` uses ``e^{-|d_x I|}``, ``e^{-|d_y I|}``
+    per direction, as Godard et al. do.
+
+    Args:
+        inv_depth: (B, 1, H, W) predicted inverse depth.
+        image: (B, 3, H, W) reference image.
+
+    Returns:
+        Scalar.
+    """
+    return _inverse_depth_smoothness(inv_depth, image, alpha, beta, weighting)[0]
+
+
+@register_term("inv_depth_smoothness")
+class InverseDepthSmoothness(LossTerm):
+    """The paper's baseline prior ("Stereo + Inv. Depth Smoothness"); see :func:`inverse_depth_smoothness`.
+
+    Args:
+        alpha, beta: edge weight parameters (as L_DN's).
+        weighting: ``gradient_magnitude`` (L_DN's G(p), default) or ``directional`` (Godard et al.).
+    """
+
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0, weighting: str = "gradient_magnitude"):
+        super().__init__()
+        if weighting not in _WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
+        self.alpha, self.beta, self.weighting = float(alpha), float(beta), weighting
+
+    def forward(self, *, inv_depth, image) -> TermOutput:
+        return TermOutput(*_inverse_depth_smoothness(inv_depth, image, self.alpha, self.beta, self.weighting))

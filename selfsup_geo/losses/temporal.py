@@ -1,0 +1,104 @@
+"""L_DC and L_NC: predicted depth and normals at t-1, moved into frame t with the predicted pose, must agree
+with the predictions at t (paper, Sec. "Enforcing Temporal Consistency of Predicted Geometry")."""
+
+from __future__ import annotations
+
+import torch
+
+from ..geometry import (backproject, invert_pose, inv_depth_to_depth, project_to_source, rotate_normals,
+                        sample, transform_points_map)
+from ..geometry._checks import check_map, check_matrix, check_same_hw
+from .base import LossTerm, TermOutput, masked_mean, register_term
+
+__all__ = ["depth_temporal_consistency", "DepthTemporalConsistency",
+           "normal_temporal_consistency", "NormalTemporalConsistency"]
+
+_MIN_Z = 1e-3
+_FULL_SUPPORT = 1.0 - 1e-6  # a bilinear sample counts as valid only if all four neighbours are
+
+
+def _correspondences(inv_depth, T_t_to_prev, K):
+    """Pixels p'' in frame t-1 where each pixel of frame t lands, and their validity."""
+    check_map("inv_depth", inv_depth, 1)
+    check_matrix("T_t_to_prev", T_t_to_prev, 4, batch=inv_depth.shape[0])
+    pixels, _, valid = project_to_source(inv_depth_to_depth(inv_depth), T_t_to_prev, K.to(inv_depth.dtype))
+    return pixels, valid
+
+
+def _depth_temporal(inv_depth, inv_depth_prev, T_t_to_prev, K):
+    check_same_hw(inv_depth=inv_depth, inv_depth_prev=inv_depth_prev)
+    K = K.to(inv_depth.dtype)
+    # [X, Y, D^{t-1'}] = T_{t->t-1}^{-1} D^{t-1}(p) K^-1 p : the t-1 surface in frame t, on t-1's pixel grid.
+    points_in_t = transform_points_map(invert_pose(T_t_to_prev), backproject(inv_depth_to_depth(inv_depth_prev), K))
+    z = points_in_t[:, 2:3]
+    ahead = z > _MIN_Z
+    inv_prev_in_t = torch.where(ahead, 1.0 / torch.where(ahead, z, torch.ones_like(z)), torch.zeros_like(z))
+    pixels, valid = _correspondences(inv_depth, T_t_to_prev, K)
+    warped = sample(torch.cat([inv_prev_in_t, ahead.to(z.dtype)], 1), pixels)
+    valid = valid & (warped[:, 1:2] >= _FULL_SUPPORT)
+    error = (1.0 / inv_depth_to_depth(inv_depth) - warped[:, :1]).abs()
+    return masked_mean(error, valid), (error * valid).detach()
+
+
+def depth_temporal_consistency(inv_depth: torch.Tensor, inv_depth_prev: torch.Tensor, T_t_to_prev: torch.Tensor,
+                               K: torch.Tensor) -> torch.Tensor:
+    """L_DC = sum_p |D_inv^t(p) - W(D_inv^{t-1'}, p'')|   (paper, Sec. on temporal consistency)
+
+    ``[X, Y, D^{t-1'}] = T_{t->t-1}^{-1} D^{t-1}(p) K^-1 p`` brings the t-1 depth into frame t,
+    ``D_inv^{t-1'} = 1 / D^{t-1'}`` is sampled at ``p'' = K T_{t->t-1} D^t(p) K^-1 p``. Inverse depths are
+    ``1/D`` (``D_inv + 1e-4``) on both sides. Mean over pixels whose p'' lands in view with all four bilinear
+    neighbours in front of camera t.
+
+    Args:
+        inv_depth, inv_depth_prev: (B, 1, H, W) predicted inverse depth at t and t-1.
+        T_t_to_prev: (B, 4, 4) predicted pose.
+        K: (B, 3, 3) intrinsics.
+
+    Returns:
+        Scalar.
+    """
+    return _depth_temporal(inv_depth, inv_depth_prev, T_t_to_prev, K)[0]
+
+
+@register_term("depth_temporal")
+class DepthTemporalConsistency(LossTerm):
+    """L_DC; see :func:`depth_temporal_consistency`."""
+
+    def forward(self, *, inv_depth, inv_depth_prev, T_t_to_prev, K) -> TermOutput:
+        return TermOutput(*_depth_temporal(inv_depth, inv_depth_prev, T_t_to_prev, K))
+
+
+def _normal_temporal(normals, normals_prev, inv_depth, T_t_to_prev, K):
+    check_map("normals", normals, 3)
+    check_same_hw(normals=normals, normals_prev=normals_prev, inv_depth=inv_depth)
+    # N^{t-1'} = R_{t->t-1}^{-1} N^{t-1}: a direction in frame t-1 expressed in frame t.
+    normals_prev_in_t = rotate_normals(normals_prev, invert_pose(T_t_to_prev))
+    pixels, valid = _correspondences(inv_depth, T_t_to_prev, K)
+    error = (normals - sample(normals_prev_in_t, pixels)).abs().sum(1, keepdim=True)
+    return masked_mean(error, valid), (error * valid).detach()
+
+
+def normal_temporal_consistency(normals: torch.Tensor, normals_prev: torch.Tensor, inv_depth: torch.Tensor,
+                                T_t_to_prev: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """L_NC = sum_p |N^t(p) - W(N^{t-1'}, p'')|,  N^{t-1'} = R_{t->t-1}^{-1} N^{t-1}   (paper, same section)
+
+    ``|.|`` is the L1 norm over the three components; mean over pixels whose p'' lands in view.
+
+    Args:
+        normals, normals_prev: (B, 3, H, W) predicted normals at t and t-1.
+        inv_depth: (B, 1, H, W) predicted inverse depth at t (gives p'').
+        T_t_to_prev: (B, 4, 4) predicted pose.
+        K: (B, 3, 3) intrinsics.
+
+    Returns:
+        Scalar.
+    """
+    return _normal_temporal(normals, normals_prev, inv_depth, T_t_to_prev, K)[0]
+
+
+@register_term("normal_temporal")
+class NormalTemporalConsistency(LossTerm):
+    """L_NC; see :func:`normal_temporal_consistency`."""
+
+    def forward(self, *, normals, normals_prev, inv_depth, T_t_to_prev, K) -> TermOutput:
+        return TermOutput(*_normal_temporal(normals, normals_prev, inv_depth, T_t_to_prev, K))

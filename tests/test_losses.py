@@ -1,0 +1,281 @@
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from _analytic import kitti_like_K, plane_normal, plane_sequence
+from selfsup_geo.geometry import pose_vec_to_mat, rotate_normals
+from selfsup_geo.losses import (
+    DepthNormalConsistency,
+    DepthTemporalConsistency,
+    InverseDepthSmoothness,
+    NormalDirection,
+    NormalSmoothness,
+    NormalTemporalConsistency,
+    PhotometricLoss,
+)
+from selfsup_geo.losses import functional as LF
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return plane_sequence()
+
+
+def _tilted(normals: torch.Tensor, deg: float) -> torch.Tensor:
+    R = pose_vec_to_mat(torch.tensor([[0, 0, 0, math.radians(deg), 0, 0]], dtype=normals.dtype))
+    return rotate_normals(normals, R)
+
+
+# ---- L_DN -------------------------------------------------------------------------------------------------
+
+def test_depth_normal_zero_for_exact_plane(scene):
+    s = scene
+    assert LF.depth_normal_consistency(s["inv_depth"], s["normals"], s["K"], s["image"]) < 1e-6
+    assert LF.depth_normal_consistency(s["inv_depth_prev"], s["normals_prev"], s["K"], s["image_prev"]) < 1e-6
+
+
+def test_depth_normal_grows_when_depth_or_normal_is_perturbed(scene):
+    s = scene
+    base = LF.depth_normal_consistency(s["inv_depth"], s["normals"], s["K"], s["image"])
+    noisy = s["inv_depth"] * (1 + 0.05 * torch.randn_like(s["inv_depth"]))
+    assert LF.depth_normal_consistency(noisy, s["normals"], s["K"], s["image"]) > 100 * base + 1e-4
+    tilted = _tilted(s["normals"], 10.0)
+    assert LF.depth_normal_consistency(s["inv_depth"], tilted, s["K"], s["image"]) > 100 * base + 1e-4
+
+
+def test_depth_normal_reduces_to_inverse_depth_smoothness_for_fronto_normals():
+    torch.manual_seed(0)
+    inv = torch.rand(2, 1, 20, 30, dtype=torch.float64)
+    image = torch.rand(2, 3, 20, 30, dtype=torch.float64)
+    K = kitti_like_K(20, 30, batch=2)
+    fronto = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64).view(1, 3, 1, 1).expand(2, 3, 20, 30)
+    for alpha, beta in [(1.0, 1.0), (3.0, 0.5)]:
+        ldn = LF.depth_normal_consistency(inv, fronto, K, image, alpha=alpha, beta=beta)
+        smooth = LF.inverse_depth_smoothness(inv, image, alpha=alpha, beta=beta)
+        assert torch.allclose(ldn, smooth, rtol=1e-12, atol=1e-15)
+        assert smooth > 0.1  # not a trivial agreement of zeros
+
+
+def test_depth_normal_edge_weight_lowers_the_cost_at_image_edges():
+    K = kitti_like_K(16, 16)
+    inv = torch.zeros(1, 1, 16, 16, dtype=torch.float64)
+    inv[..., 8:] = 0.5  # a depth step between columns 7 and 8
+    flat = torch.full((1, 3, 16, 16), 0.5, dtype=torch.float64)
+    edge = flat.clone()
+    edge[..., 8:] = 1.0  # an image edge at the same place
+    n = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64).view(1, 3, 1, 1).expand(1, 3, 16, 16)
+    assert LF.depth_normal_consistency(inv, n, K, edge) < 0.9 * LF.depth_normal_consistency(inv, n, K, flat)
+
+
+# ---- L_N, L_NS ---------------------------------------------------------------------------------------------
+
+def test_normal_direction_zero_for_true_normals_and_large_for_flipped(scene):
+    s = scene
+    # The whole map, borders included, agrees: the mean cross product is exact on a plane.
+    assert LF.normal_direction(s["normals"], s["inv_depth"], s["K"]) < 1e-8
+    flipped = LF.normal_direction(-s["normals"], s["inv_depth"], s["K"])
+    assert torch.isclose(flipped, torch.tensor(2.0, dtype=torch.float64), atol=1e-6)  # ||2N||^2 / 2
+
+
+def test_normal_smoothness_zero_for_constant_normals_and_edge_aware(scene):
+    s = scene
+    assert LF.normal_smoothness(s["normals"], s["image"]) == 0
+    step = s["normals"].clone()
+    step[..., 48:] = _tilted(s["normals"], 30.0)[..., 48:]
+    flat_image = torch.full_like(s["image"], 0.5)
+    edge_image = flat_image.clone()
+    edge_image[..., 48:] = 1.0
+    on_flat = LF.normal_smoothness(step, flat_image)
+    assert on_flat > 0
+    assert LF.normal_smoothness(step, edge_image) < on_flat * math.exp(-0.4)
+
+
+# ---- temporal ---------------------------------------------------------------------------------------------
+
+def test_temporal_terms_zero_for_consistent_pair(scene):
+    s = scene
+    ldc = LF.depth_temporal_consistency(s["inv_depth"], s["inv_depth_prev"], s["T_t_to_prev"], s["K"])
+    lnc = LF.normal_temporal_consistency(s["normals"], s["normals_prev"], s["inv_depth"], s["T_t_to_prev"], s["K"])
+    assert ldc < 1e-5  # only bilinear interpolation of 1/z between pixel centres
+    assert lnc < 1e-12
+
+
+@pytest.mark.parametrize("wrong", ["inverse", "translation", "rotation"])
+def test_temporal_terms_detect_a_wrong_pose(scene, wrong):
+    s = scene
+    T = s["T_t_to_prev"]
+    if wrong == "inverse":
+        bad = torch.linalg.inv(T)
+    elif wrong == "translation":
+        bad = T.clone()
+        bad[:, 2, 3] += 0.3
+    else:
+        bad = pose_vec_to_mat(torch.tensor([[0, 0, 0, 0.0, 0.05, 0.0]], dtype=torch.float64)) @ T
+    ldc = LF.depth_temporal_consistency(s["inv_depth"], s["inv_depth_prev"], bad, s["K"])
+    assert ldc > 1e-3
+    if wrong != "translation":  # a translation does not change directions
+        lnc = LF.normal_temporal_consistency(s["normals"], s["normals_prev"], s["inv_depth"], bad, s["K"])
+        assert lnc > 1e-2
+
+
+def test_normal_temporal_uses_the_inverse_rotation(scene):
+    s = scene
+    # Moving the t-1 normals with R instead of R^-1 must be caught: feed normals left in frame t-1's rotation.
+    R2 = s["T_t_to_prev"] @ s["T_t_to_prev"]
+    wrong_prev = rotate_normals(s["normals"], R2)
+    lnc = LF.normal_temporal_consistency(s["normals"], wrong_prev, s["inv_depth"], s["T_t_to_prev"], s["K"])
+    assert lnc > 1e-2
+
+
+# ---- photometric --------------------------------------------------------------------------------------------
+
+def test_photometric_low_for_true_depth_and_pose(scene):
+    s = scene
+    term = PhotometricLoss()
+    true = term(image=s["image"], inv_depth=s["inv_depth"], K=s["K"], image_stereo=s["image_stereo"],
+                T_stereo=s["T_stereo"], image_prev=s["image_prev"], T_t_to_prev=s["T_t_to_prev"]).loss
+    assert true < 0.01
+    wrong = term(image=s["image"], inv_depth=s["inv_depth"] * 1.5, K=s["K"], image_stereo=s["image_stereo"],
+                 T_stereo=s["T_stereo"], image_prev=s["image_prev"], T_t_to_prev=s["T_t_to_prev"]).loss
+    assert wrong > 3 * true
+
+
+def test_photometric_is_the_sum_of_stereo_and_temporal_halves(scene):
+    s = scene
+    args = dict(image=s["image"], inv_depth=s["inv_depth"] * 1.3, K=s["K"], image_stereo=s["image_stereo"],
+                T_stereo=s["T_stereo"], image_prev=s["image_prev"], T_t_to_prev=s["T_t_to_prev"])
+    both = PhotometricLoss()(**args)
+    stereo = PhotometricLoss(temporal=False)(**args)
+    temporal = PhotometricLoss(stereo=False)(**args)
+    assert torch.allclose(both.loss, stereo.loss + temporal.loss)
+    assert both.map.shape == (1, 1, 32, 96)
+
+
+def test_photometric_ssim_mix():
+    torch.manual_seed(0)
+    a = torch.rand(1, 3, 16, 16, dtype=torch.float64)
+    valid = torch.ones(1, 1, 16, 16, dtype=torch.bool)
+    assert LF.photometric_loss(a, a, valid, ssim_weight=0.85) < 1e-6
+    l1 = LF.photometric_loss(a, a.flip(-1), valid)
+    mixed = LF.photometric_loss(a, a.flip(-1), valid, ssim_weight=0.85)
+    assert mixed > 0 and not torch.isclose(mixed, l1)
+
+
+def test_photometric_needs_its_inputs(scene):
+    with pytest.raises(KeyError, match="image_prev"):
+        PhotometricLoss()(image=scene["image"], inv_depth=scene["inv_depth"], K=scene["K"],
+                          image_stereo=scene["image_stereo"], T_stereo=scene["T_stereo"])
+
+
+# ---- every term: gradcheck, function == module, extreme inputs ------------------------------------------------
+
+def _small_inputs(dtype=torch.float64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    B, H, W = 1, 6, 8
+    return {
+        "image": torch.rand(B, 3, H, W, generator=g, dtype=dtype),
+        "image_stereo": torch.rand(B, 3, H, W, generator=g, dtype=dtype),
+        "image_prev": torch.rand(B, 3, H, W, generator=g, dtype=dtype),
+        "K": kitti_like_K(H, W, dtype=dtype),
+        "T_stereo": torch.eye(4, dtype=dtype)[None] + torch.tensor([[[0, 0, 0, -0.54]] + [[0] * 4] * 3], dtype=dtype),
+        "inv_depth": 0.2 + 0.3 * torch.rand(B, 1, H, W, generator=g, dtype=dtype),
+        "inv_depth_prev": 0.2 + 0.3 * torch.rand(B, 1, H, W, generator=g, dtype=dtype),
+        "normals": F.normalize(torch.randn(B, 3, H, W, generator=g, dtype=dtype), dim=1),
+        "normals_prev": F.normalize(torch.randn(B, 3, H, W, generator=g, dtype=dtype), dim=1),
+        "pose_vec": torch.tensor([[0.013, 0.011, -0.05, 0.007, 0.012, -0.004]], dtype=dtype),
+    }
+
+
+TERMS = {
+    "photometric": (PhotometricLoss(), ("inv_depth", "pose_vec")),
+    "photometric_ssim": (PhotometricLoss(ssim_weight=0.85), ("inv_depth", "pose_vec")),
+    "depth_normal": (DepthNormalConsistency(), ("inv_depth", "normals")),
+    "normal_direction": (NormalDirection(), ("normals", "inv_depth")),
+    "normal_smoothness": (NormalSmoothness(), ("normals",)),
+    "inv_depth_smoothness": (InverseDepthSmoothness(), ("inv_depth",)),
+    "depth_temporal": (DepthTemporalConsistency(), ("inv_depth", "inv_depth_prev", "pose_vec")),
+    "normal_temporal": (NormalTemporalConsistency(), ("normals", "normals_prev", "inv_depth", "pose_vec")),
+}
+
+
+def _call(term, inputs):
+    import inspect
+
+    inputs = dict(inputs)
+    inputs["T_t_to_prev"] = pose_vec_to_mat(inputs.pop("pose_vec"))
+    names = inspect.signature(term.forward).parameters
+    return term(**{k: v for k, v in inputs.items() if k in names})
+
+
+@pytest.mark.parametrize("name", TERMS)
+def test_gradcheck_float64(name):
+    term, wrt = TERMS[name]
+    inputs = _small_inputs()
+
+    def fn(*tensors):
+        return _call(term, {**inputs, **dict(zip(wrt, tensors))}).loss
+
+    tensors = tuple(inputs[k].clone().requires_grad_(True) for k in wrt)
+    assert torch.autograd.gradcheck(fn, tensors, atol=1e-6, rtol=1e-4)
+
+
+FUNCTIONAL = {
+    "depth_normal": lambda s: LF.depth_normal_consistency(s["inv_depth"], s["normals"], s["K"], s["image"]),
+    "normal_direction": lambda s: LF.normal_direction(s["normals"], s["inv_depth"], s["K"]),
+    "normal_smoothness": lambda s: LF.normal_smoothness(s["normals"], s["image"]),
+    "inv_depth_smoothness": lambda s: LF.inverse_depth_smoothness(s["inv_depth"], s["image"]),
+    "depth_temporal": lambda s: LF.depth_temporal_consistency(s["inv_depth"], s["inv_depth_prev"],
+                                                              pose_vec_to_mat(s["pose_vec"]), s["K"]),
+    "normal_temporal": lambda s: LF.normal_temporal_consistency(s["normals"], s["normals_prev"], s["inv_depth"],
+                                                                pose_vec_to_mat(s["pose_vec"]), s["K"]),
+}
+
+
+@pytest.mark.parametrize("name", FUNCTIONAL)
+def test_function_equals_module(name):
+    inputs = _small_inputs(seed=3)
+    assert torch.equal(FUNCTIONAL[name](inputs), _call(TERMS[name][0], inputs).loss)
+
+
+def _extreme_cases():
+    base = _small_inputs(dtype=torch.float32)
+    zero_inv = dict(base, inv_depth=torch.zeros_like(base["inv_depth"]),
+                    inv_depth_prev=torch.zeros_like(base["inv_depth"]))
+    tiny_normals = dict(base, normals=base["normals"] * 1e-12, normals_prev=base["normals_prev"] * 1e-12)
+    behind = dict(base, pose_vec=torch.tensor([[0.0, 0.0, -1e4, 0.0, 0.0, 0.0]]))  # every pixel invalid
+    wild = dict(base, pose_vec=torch.tensor([[50.0, -80.0, 30.0, 3.0, -2.5, 1.0]]),
+                inv_depth=torch.full_like(base["inv_depth"], 1e3))
+    no_texture = dict(base, image=torch.full_like(base["image"], 0.5))
+    return {"zero_inv_depth": zero_inv, "tiny_normals": tiny_normals, "all_invalid": behind,
+            "extreme_pose": wild, "no_texture": no_texture}
+
+
+@pytest.mark.parametrize("case", list(_extreme_cases()))
+@pytest.mark.parametrize("name", TERMS)
+def test_finite_for_extreme_inputs(name, case):
+    term, wrt = TERMS[name]
+    inputs = _extreme_cases()[case]
+    leaves = {k: inputs[k].clone().requires_grad_(True) for k in wrt}
+    out = _call(term, {**inputs, **leaves})
+    assert torch.isfinite(out.loss)
+    out.loss.backward()
+    for k, leaf in leaves.items():
+        assert torch.isfinite(leaf.grad).all(), k
+    if out.map is not None:
+        assert torch.isfinite(out.map).all()
+
+
+def test_all_invalid_gives_zero_warp_losses():
+    inputs = _extreme_cases()["all_invalid"]
+    for name in ("photometric", "depth_temporal", "normal_temporal"):
+        term = TERMS[name][0] if name != "photometric" else PhotometricLoss(stereo=False)
+        assert _call(term, inputs).loss == 0
+
+
+def test_bad_shapes_give_clear_errors(scene):
+    with pytest.raises(ValueError, match="normals must have shape"):
+        LF.depth_normal_consistency(scene["inv_depth"], scene["normals"][:, :2], scene["K"], scene["image"])
+    with pytest.raises(ValueError, match="share batch size, height and width"):
+        LF.normal_smoothness(scene["normals"], scene["image"][..., :10])
