@@ -12,15 +12,17 @@ IMAGE_STD = 0.225
 
 
 def check_image(image: torch.Tensor, name: str = "image", channels: int = 3) -> None:
-    """Raise a ``ValueError`` unless ``image`` is a float tensor of shape (B, channels, H, W)."""
+    """Raise unless ``image`` is a float tensor of shape (B, channels, H, W) (TypeError for a non-tensor)."""
     if not isinstance(image, torch.Tensor):
-        raise ValueError(f"{name} must be a torch.Tensor of shape (B, {channels}, H, W), got {type(image)}")
+        raise TypeError(f"{name} must be a torch.Tensor of shape (B, {channels}, H, W), got {type(image)}")
     if image.ndim != 4 or image.shape[1] != channels:
         raise ValueError(
             f"{name} must have shape (B, {channels}, H, W) with values in [0, 1], got {tuple(image.shape)}"
         )
     if not image.is_floating_point():
-        raise ValueError(f"{name} must be a float tensor in [0, 1], got dtype {image.dtype}")
+        raise ValueError(
+            f"{name} must be a float tensor of shape (B, {channels}, H, W) in [0, 1], got dtype {image.dtype}"
+        )
 
 
 def normalize_image(image: torch.Tensor) -> torch.Tensor:

@@ -49,7 +49,9 @@ class BilinearDecoder(nn.Module):
         features: list of 5 (B, C_i, H_i, W_i); output_size (H, W) -> list of (B, out_channels, H_s, W_s).
     """
 
-    def __init__(self, encoder_channels: Sequence[int], out_channels: int, scales: Sequence[int] = (0,)) -> None:
+    def __init__(
+        self, encoder_channels: Sequence[int], out_channels: int, scales: Sequence[int] = (0,)
+    ) -> None:
         super().__init__()
         self.scales = check_scales(scales)
         self.score = nn.ModuleList(nn.Conv2d(int(c), out_channels, 1) for c in encoder_channels)

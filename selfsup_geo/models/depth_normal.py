@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from selfsup_geo.models.common import check_image, normalize_image
@@ -135,4 +134,6 @@ class NormalNet(_EncoderDecoder):
 
     def _activate(self, logits: torch.Tensor) -> torch.Tensor:
         n = 2.0 * torch.sigmoid(logits) - 1.0  # [0, 1] -> [-1, 1]: see the class docstring
-        return F.normalize(n, p=2.0, dim=1, eps=self.eps)
+        # n / max(|n|, eps) as F.normalize, but by sum of squares: on CPU, torch's vector norm over the
+        # channel dim of an NCHW tensor is ~100x slower (10 ms at 128x416).
+        return n * (n * n).sum(dim=1, keepdim=True).clamp_min(self.eps**2).rsqrt()

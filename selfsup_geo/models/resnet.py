@@ -171,7 +171,9 @@ ENCODERS: dict[str, _Preset] = {
 }
 
 
-def build_encoder(name: str = "resnet50_1by2", width_mult: float = 1.0, in_channels: int = 3) -> ResNetEncoder:
+def build_encoder(
+    name: str = "resnet50_1by2", width_mult: float = 1.0, in_channels: int = 3
+) -> ResNetEncoder:
     """Build a named encoder; ``width_mult`` scales every width (stem included) of the preset.
 
     >>> enc = build_encoder("resnet50_1by2")
@@ -185,6 +187,8 @@ def build_encoder(name: str = "resnet50_1by2", width_mult: float = 1.0, in_chann
     p = ENCODERS[name]
 
     def scale(c: int) -> int:
-        return max(1, int(round(c * width_mult)))
+        return max(1, round(c * width_mult))
 
-    return ResNetEncoder(p.block, p.layers, tuple(scale(w) for w in p.widths), scale(p.stem_channels), in_channels)
+    return ResNetEncoder(
+        p.block, p.layers, tuple(scale(w) for w in p.widths), scale(p.stem_channels), in_channels
+    )
