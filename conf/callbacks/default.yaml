@@ -1,0 +1,25 @@
+# Checkpoints in <run dir>/checkpoints: last.ckpt every `every_n_train_steps` optimiser steps (and at the end),
+# and the best one by val/abs_rel.
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: "best-step{step:07d}"
+  monitor: val/abs_rel
+  mode: min
+  save_top_k: 1
+  save_last: false
+  auto_insert_metric_name: false
+last_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  every_n_train_steps: 250
+  save_top_k: 0
+  save_last: true
+progress_bar:
+  _target_: lightning.pytorch.callbacks.RichProgressBar
+model_summary:
+  _target_: lightning.pytorch.callbacks.RichModelSummary
+  max_depth: 2
+lr_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  logging_interval: step

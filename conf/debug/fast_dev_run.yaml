@@ -1,0 +1,11 @@
+# @package _global_
+# One training and one validation batch, no checkpoints or logs: checks that everything is wired.
+defaults:
+  - override /logger: none
+
+trainer:
+  fast_dev_run: true
+  max_steps: 1
+test: false
+data:
+  num_workers: 0

@@ -1,0 +1,8 @@
+# @package model
+# Learning rate divided by 10 at set optimiser steps.
+scheduler:
+  _target_: torch.optim.lr_scheduler.MultiStepLR
+  _partial_: true
+  milestones: [1000]
+  gamma: 0.1
+scheduler_interval: step

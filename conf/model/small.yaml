@@ -1,0 +1,24 @@
+# CPU-sized nets: ResNet18-style encoders with the paper's skip-conv decoder.
+defaults:
+  - optimizer: adam
+  - scheduler: multistep
+
+_target_: selfsup_geo.lightning.SelfSupGeoModule
+depth_net:
+  _target_: selfsup_geo.models.DepthNet
+  encoder: resnet18_small
+  decoder: skip_conv
+  scales: [0]
+  max_inv_depth: 1.0
+normal_net:
+  _target_: selfsup_geo.models.NormalNet
+  encoder: resnet18_small
+  decoder: skip_conv
+  scales: [0]
+pose_net:
+  _target_: selfsup_geo.models.PoseNet
+  translation_scale: 1.0
+  rotation_scale: 0.01
+min_depth: 1.0e-3
+max_depth: 80.0
+loss_in_float32: true

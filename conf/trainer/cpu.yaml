@@ -1,0 +1,15 @@
+# Default trainer for this 2-core CPU machine: a few minutes of training on the synthetic world.
+_target_: lightning.pytorch.Trainer
+default_root_dir: ${paths.output_dir}
+accelerator: cpu
+devices: 1
+precision: 32-true
+max_steps: 1500
+max_epochs: -1
+val_check_interval: 250
+check_val_every_n_epoch: null
+log_every_n_steps: 10
+num_sanity_val_steps: 1
+gradient_clip_val: null
+deterministic: false
+benchmark: false

@@ -1,0 +1,231 @@
+"""SelfSupGeoModule: DepthNet, NormalNet and PoseNet trained jointly with a CompositeLoss.
+
+One training sample is two consecutive stereo pairs; the reference is the left image at t. The module
+predicts inverse depth and normals for t and t-1 and the pose T_{t->t-1}, and hands the batch plus the
+predictions to the loss. Subclasses add a prior by overriding :meth:`extra_losses` (or predictions by
+overriding :meth:`predict_geometry`); see docs/extending.md.
+"""
+
+from __future__ import annotations
+
+from contextlib import nullcontext
+from typing import Any, Callable, Mapping
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..eval import compute_depth_metrics, compute_normal_metrics
+from ..geometry import inv_depth_to_depth, normals_from_depth
+from ..losses import CompositeLoss, CompositeOutput
+
+__all__ = ["SelfSupGeoModule"]
+
+_NEEDS_NORMALS = {"normals", "normals_prev"}
+_NEEDS_PREV = {"inv_depth_prev", "normals_prev"}
+
+
+class SelfSupGeoModule(L.LightningModule):
+    """The paper's three nets and loss in one LightningModule.
+
+    Args:
+        depth_net: image (B, 3, H, W) -> inverse depth (B, 1, H, W), or a list over scales.
+        pose_net: ``(image_t, image_prev) -> (T_t_to_prev (B, 4, 4), vec (B, 6))``.
+        loss: the CompositeLoss (terms and weights).
+        normal_net: image -> unit normals (B, 3, H, W) (or a list over scales); None for depth-only priors.
+        optimizer: partial taking the parameters (paper: Adam(lr=1e-3, betas=(0.9, 0.999), eps=1e-8)).
+        scheduler: partial taking the optimizer, or None.
+        scheduler_interval: ``"step"`` or ``"epoch"``; scheduler_monitor: metric for ReduceLROnPlateau.
+        min_depth, max_depth: evaluation range in metres (KITTI's Eigen protocol: 1e-3 and 80).
+        loss_in_float32: under mixed precision, cast predictions to float32 and run the loss outside autocast.
+    """
+
+    def __init__(
+        self,
+        depth_net: nn.Module,
+        pose_net: nn.Module,
+        loss: CompositeLoss,
+        normal_net: nn.Module | None = None,
+        optimizer: Callable[..., torch.optim.Optimizer] | None = None,
+        scheduler: Callable[..., Any] | None = None,
+        scheduler_interval: str = "step",
+        scheduler_monitor: str = "val/loss",
+        min_depth: float = 1e-3,
+        max_depth: float = 80.0,
+        loss_in_float32: bool = True,
+    ):
+        super().__init__()
+        self.depth_net, self.normal_net, self.pose_net, self.loss = depth_net, normal_net, pose_net, loss
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        if scheduler_interval not in ("step", "epoch"):
+            raise ValueError(f"scheduler_interval must be 'step' or 'epoch', got {scheduler_interval!r}")
+        self.scheduler_interval, self.scheduler_monitor = scheduler_interval, scheduler_monitor
+        self.min_depth, self.max_depth = float(min_depth), float(max_depth)
+        self.loss_in_float32 = loss_in_float32
+        needed = loss.required_inputs
+        if needed & _NEEDS_NORMALS and normal_net is None:
+            raise ValueError(f"the loss uses {sorted(needed & _NEEDS_NORMALS)} but the model has no normal_net")
+        self.uses_normals = bool(needed & _NEEDS_NORMALS)
+        self.uses_prev_geometry = bool(needed & _NEEDS_PREV)
+        self.uses_pose = "T_t_to_prev" in needed
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "normal_net", "optimizer", "scheduler"])
+        self.run_config: dict | None = None  # set by the trainer entry point, stored in checkpoints
+
+    # ---- inference -------------------------------------------------------------------------------------------
+
+    def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Single-view prediction at full resolution.
+
+        Args:
+            image: (B, 3, H, W) in [0, 1].
+
+        Returns:
+            ``inv_depth`` (B, 1, H, W), ``depth`` (B, 1, H, W) in metres, and ``normals`` (B, 3, H, W) when the
+            model has a NormalNet.
+        """
+        inv_depth = _finest(self.depth_net(image))
+        out = {"inv_depth": inv_depth, "depth": inv_depth_to_depth(inv_depth)}
+        if self.normal_net is not None:
+            out["normals"] = _finest(self.normal_net(image))
+        return out
+
+    # ---- extension points ------------------------------------------------------------------------------------
+
+    def predict_geometry(self, batch: Mapping[str, torch.Tensor]) -> dict[str, list[torch.Tensor] | torch.Tensor]:
+        """Run the nets on a training batch.
+
+        Returns:
+            ``inv_depth`` and (when the loss uses them) ``normals``, ``inv_depth_prev``, ``normals_prev``: lists
+            over scales, each upsampled to the input resolution; ``T_t_to_prev`` (B, 4, 4).
+        """
+        image = batch["image"]
+        B = image.shape[0]
+        frames = torch.cat([image, _require(batch, "image_prev")]) if self.uses_prev_geometry else image
+        out: dict[str, Any] = {}
+        inv = _full_res_scales(self.depth_net(frames), image.shape[-2:])
+        out["inv_depth"] = [x[:B] for x in inv]
+        if self.uses_prev_geometry:
+            out["inv_depth_prev"] = [x[B:] for x in inv]
+        if self.uses_normals:
+            normals = _full_res_scales(self.normal_net(frames), image.shape[-2:], renormalise=True)
+            out["normals"] = [x[:B] for x in normals]
+            if self.uses_prev_geometry:
+                out["normals_prev"] = [x[B:] for x in normals]
+        if self.uses_pose:
+            out["T_t_to_prev"], _ = self.pose_net(image, _require(batch, "image_prev"))
+        return out
+
+    def extra_losses(self, inputs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Hook for subclasses: more weighted loss terms, added to the total and logged as ``loss_<name>``.
+
+        Args:
+            inputs: the batch and the predictions at one scale (the keys the CompositeLoss sees).
+        """
+        return {}
+
+    def compute_loss(self, batch: Mapping[str, torch.Tensor], predictions: Mapping[str, Any]) -> CompositeOutput:
+        """The loss at every predicted scale (averaged), plus :meth:`extra_losses`."""
+        n_scales = len(predictions["inv_depth"])
+        totals, weighted, raw, maps = [], {}, {}, {}
+        autocast_off = torch.autocast(self.device.type, enabled=False) if self.loss_in_float32 else nullcontext()
+        for s in range(n_scales):
+            inputs = dict(batch)
+            for k, v in predictions.items():
+                inputs[k] = v[s] if isinstance(v, list) else v
+            with autocast_off:
+                if self.loss_in_float32:
+                    inputs = {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v
+                              for k, v in inputs.items()}
+                out = self.loss(inputs)
+                extra = self.extra_losses(inputs)
+            total = out.total + sum(extra.values()) if extra else out.total
+            totals.append(total)
+            for k, v in {**out.weighted, **extra}.items():
+                weighted[k] = weighted.get(k, 0) + v / n_scales
+            for k, v in {**out.raw, **extra}.items():
+                raw[k] = raw.get(k, 0) + v / n_scales
+            if s == 0:
+                maps = out.maps
+        return CompositeOutput(torch.stack(totals).mean(), weighted, raw, maps)
+
+    # ---- training and validation -----------------------------------------------------------------------------
+
+    def training_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        out = self.compute_loss(batch, self.predict_geometry(batch))
+        self.log_dict(out.log_dict("train"), on_step=True, on_epoch=False, batch_size=batch["image"].shape[0])
+        return out.total
+
+    def validation_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
+        B = batch["image"].shape[0]
+        if all(k in batch for k in ("image_prev", "image_stereo")):
+            out = self.compute_loss(batch, self.predict_geometry(batch))
+            self.log_dict(out.log_dict("val"), on_epoch=True, batch_size=B, sync_dist=True)
+        if "depth_gt" in batch:
+            self.log_dict(self.geometry_metrics(batch), on_epoch=True, batch_size=B, sync_dist=True)
+
+    def geometry_metrics(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+        """Depth metrics (metric scale, no median scaling: stereo fixes the scale) and normal angular errors
+        of NormalNet and of normals computed from the predicted depth, per image and averaged over the batch.
+        """
+        pred = self(batch["image"])
+        depth = pred["depth"].float().clamp(self.min_depth, self.max_depth)
+        gt = batch["depth_gt"].float()
+        valid = (gt > self.min_depth) & (gt < self.max_depth)
+        per_image: list[dict[str, float]] = []
+        for b in range(gt.shape[0]):
+            m = compute_depth_metrics(gt[b][valid[b]], depth[b][valid[b]]) if valid[b].any() else {}
+            per_image.append({f"val/{k}": v for k, v in m.items()})
+        if "normals_gt" in batch:
+            K = batch["K"].to(depth.dtype)
+            sources = {"normals_from_depth": normals_from_depth(depth, K)}
+            if self.normal_net is not None and self.uses_normals:
+                sources["normals_net"] = pred["normals"].float()
+            for name, normals in sources.items():
+                for b in range(gt.shape[0]):
+                    if valid[b].any():
+                        m = compute_normal_metrics(batch["normals_gt"][b], normals[b], valid[b, 0])
+                        per_image[b].update({f"val/{name}_{k}": v for k, v in m.items()})
+        keys = sorted({k for d in per_image for k in d})
+        return {k: sum(d[k] for d in per_image if k in d) / max(1, sum(k in d for d in per_image)) for k in keys}
+
+    # ---- optimisation ----------------------------------------------------------------------------------------
+
+    def configure_optimizers(self):
+        factory = self.optimizer_factory or (lambda p: torch.optim.Adam(p, lr=1e-3, betas=(0.9, 0.999), eps=1e-8))
+        optimizer = factory(self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = {"scheduler": self.scheduler_factory(optimizer), "interval": self.scheduler_interval}
+        if isinstance(scheduler["scheduler"], torch.optim.lr_scheduler.ReduceLROnPlateau):
+            scheduler["monitor"] = self.scheduler_monitor
+        return {"optimizer": optimizer, "lr_scheduler": scheduler}
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.run_config is not None:
+            checkpoint["selfsup_geo_config"] = self.run_config
+
+
+def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
+    if key not in batch:
+        raise KeyError(f"the loss needs batch key {key!r}, which this batch lacks (it has: {', '.join(batch)})")
+    return batch[key]
+
+
+def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
+    return pred[0] if isinstance(pred, (list, tuple)) else pred
+
+
+def _full_res_scales(pred, size, renormalise: bool = False) -> list[torch.Tensor]:
+    """A net's output as a list over scales, each bilinearly upsampled to ``size`` (monodepth2's practice: the
+    loss is computed at the input resolution at every scale)."""
+    preds = list(pred) if isinstance(pred, (list, tuple)) else [pred]
+    out = []
+    for x in preds:
+        if x.shape[-2:] != tuple(size):
+            x = F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+            if renormalise:
+                x = x * x.pow(2).sum(1, keepdim=True).clamp_min(1e-12).rsqrt()
+        out.append(x)
+    return out
