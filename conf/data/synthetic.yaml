@@ -1,0 +1,18 @@
+# The embedded synthetic street world (docs/data.md): procedural KITTI-like drives rendered on the fly, with exact
+# depth, normals and poses. Needs no download; every sample is a pure function of (seed, split, index).
+_target_: selfsup_geo.data.SyntheticDataModule
+height: 128
+width: 416
+batch_size: 4
+num_workers: 2          # > 0 uses persistent workers; a sample costs ~0.1 s of one core at 128x416
+num_train: 2000
+num_val: 64
+num_test: 200
+seed: 0
+augment: true           # photometric jitter on the training split (same colour map for all four images)
+sensor_effects: true    # per-image exposure gain and Gaussian noise, all splits
+noise_std: 0.01
+exposure_jitter: 0.05   # gain in [1 - j, 1 + j]
+frames_per_scene: 1     # consecutive samples per drive; 1 = a new street every sample
+num_prev_frames: 1      # previous stereo pairs per sample (t-1 only)
+pin_memory: null        # null: pin when CUDA is available

@@ -1,0 +1,200 @@
+"""SyntheticStreetDataset / SyntheticDataModule: sample layout, determinism, splits, variety, arguments."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from torch.utils.data import DataLoader
+
+from selfsup_geo.data import SyntheticDataModule, SyntheticStreetDataset
+
+H, W = 64, 208
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def small(split="train", n=4, **kwargs):
+    return SyntheticStreetDataset(split, n, H, W, **{"sensor_effects": False, **kwargs})
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return small(num_prev_frames=2)[1]
+
+
+def test_sample_keys_shapes_dtypes(sample):
+    expected = {
+        "image": (3, H, W), "image_stereo": (3, H, W), "image_prev": (3, H, W), "image_prev_stereo": (3, H, W),
+        "K": (3, 3), "T_stereo": (4, 4), "pose_gt": (4, 4), "depth_gt": (1, H, W), "normals_gt": (3, H, W),
+        "depth_gt_prev": (1, H, W), "normals_gt_prev": (3, H, W),
+        "image_prev_2": (3, H, W), "image_prev_2_stereo": (3, H, W), "pose_gt_2": (4, 4),
+        "depth_gt_prev_2": (1, H, W), "normals_gt_prev_2": (3, H, W),
+    }  # fmt: skip
+    assert {k: tuple(v.shape) for k, v in sample.items()} == expected
+    assert all(v.dtype == torch.float32 for v in sample.values())
+    for k in ("image", "image_stereo", "image_prev", "image_prev_stereo"):
+        assert 0.0 <= sample[k].min() and sample[k].max() <= 1.0
+
+
+def test_camera_and_poses(sample):
+    K = torch.tensor([[0.58 * W, 0, 0.5 * W], [0, 1.92 * H, 0.5 * H], [0, 0, 1]])
+    torch.testing.assert_close(sample["K"], K)
+    T_stereo = torch.eye(4)
+    T_stereo[0, 3] = -0.54
+    torch.testing.assert_close(sample["T_stereo"], T_stereo)
+    for key, frames in (("pose_gt", 1), ("pose_gt_2", 2)):
+        T = sample[key].double()
+        R, t = T[:3, :3], T[:3, 3]
+        torch.testing.assert_close(R @ R.T, torch.eye(3, dtype=torch.float64), atol=1e-5, rtol=0)
+        assert torch.all(T[3] == torch.tensor([0.0, 0, 0, 1], dtype=torch.float64))
+        # T_t_to_prev: the previous camera is behind, so points move forward (+z) by 0.5..1.5 m per frame.
+        assert 0.5 * frames <= t[2] <= 1.5 * frames and t[:2].abs().max() < 0.2 * frames
+        yaw = math.degrees(math.atan2(R[0, 2].item(), R[2, 2].item()))
+        assert abs(yaw) < 3.0 * frames
+
+
+def test_sky_has_no_ground_truth(sample):
+    sky = sample["depth_gt"][0] == 0
+    assert 0 < sky.float().mean() < 0.5
+    assert torch.all(sample["normals_gt"][:, sky] == 0)
+    norm = sample["normals_gt"].norm(dim=0)[~sky]
+    torch.testing.assert_close(norm, torch.ones_like(norm), atol=1e-5, rtol=0)
+
+
+def test_variety_slanted_surfaces_and_low_texture():
+    """A default sample: a third of valid pixels on surfaces > 30 deg from fronto-parallel; > 10% low texture."""
+    ds = SyntheticStreetDataset("train", 3, 128, 416, sensor_effects=False)
+    for i in range(3):
+        s = ds[i]
+        valid = s["depth_gt"][0] > 0
+        angle = torch.rad2deg(torch.acos((-s["normals_gt"][2]).clamp(-1, 1)))
+        assert (angle[valid] > 30).float().mean() > 1 / 3
+        img = s["image"]
+        gx = (img[:, :-1, 1:] - img[:, :-1, :-1]).abs().mean(0)
+        gy = (img[:, 1:, :-1] - img[:, :-1, :-1]).abs().mean(0)
+        low = torch.sqrt(gx**2 + gy**2) < 0.005
+        fraction = low[valid[:-1, :-1]].float().mean()
+        assert 0.1 < fraction < 0.8  # uniform regions exist, yet most of the world is not blank
+
+
+def test_same_sample_every_time():
+    a, b = small()[2], small()[2]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_same_sample_in_another_process(tmp_path):
+    out = tmp_path / "sample.pt"
+    code = (
+        "import torch; from selfsup_geo.data import SyntheticStreetDataset as D; "
+        f"torch.save(D('val', 4, {H}, {W}, seed=3, augment=True)[3], {str(out)!r})"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, timeout=120)
+    theirs = torch.load(out)
+    ours = SyntheticStreetDataset("val", 4, H, W, seed=3, augment=True)[3]
+    assert theirs.keys() == ours.keys() and all(torch.equal(theirs[k], ours[k]) for k in ours)
+
+
+def test_same_batches_with_any_number_of_workers():
+    ds = small(n=4, sensor_effects=True, augment=True)
+    batches = [list(DataLoader(ds, batch_size=2, num_workers=n)) for n in (0, 2)]
+    for a, b in zip(*batches):
+        assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_splits_never_share_scenes():
+    keys = {split: {small(split, 50).scene_key(i) for i in range(50)} for split in ("train", "val", "test")}
+    assert (
+        not keys["train"] & keys["val"]
+        and not keys["train"] & keys["test"]
+        and not keys["val"] & keys["test"]
+    )
+    images = [small(split)[0]["image"] for split in ("train", "val", "test")]
+    assert not torch.equal(images[0], images[1]) and not torch.equal(images[1], images[2])
+    assert not torch.equal(small(seed=1)[0]["image"], images[0])
+
+
+def test_frames_per_scene_makes_drives():
+    ds = small(n=4, frames_per_scene=2)
+    assert ds.scene_key(0) == ds.scene_key(1) != ds.scene_key(2)
+    a, b = ds[0], ds[1]  # frames 0 and 1 of one drive: b's previous frame is a's current one
+    near = (a["depth_gt"] > 0) & (a["depth_gt"] < 80)  # the far end of the generated stretch differs
+    assert near.float().mean() > 0.5
+    assert torch.equal(b["depth_gt_prev"][near], a["depth_gt"][near])
+    assert torch.equal(b["image_prev"][near.expand(3, -1, -1)], a["image"][near.expand(3, -1, -1)])
+
+
+def test_augmentation_and_sensor_effects_leave_ground_truth_alone():
+    clean, noisy = small()[0], small(augment=True, sensor_effects=True)[0]
+    for k in ("depth_gt", "normals_gt", "pose_gt", "K", "T_stereo"):
+        assert torch.equal(clean[k], noisy[k])
+    diff = (clean["image"] - noisy["image"]).abs().mean()
+    assert 0 < diff < 0.15
+
+
+def test_sensor_effects_are_mild():
+    clean, noisy = small()[0], small(sensor_effects=True)[0]
+    diff = noisy["image"] - clean["image"]
+    assert 0.003 < diff.std() < 0.05
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"height": 0}, "height"),
+        ({"width": -3}, "width"),
+        ({"num_samples": 0}, "num_samples"),
+        ({"split": "training"}, "split"),
+        ({"noise_std": -0.1}, "noise_std"),
+        ({"exposure_jitter": 1.5}, "exposure_jitter"),
+        ({"num_prev_frames": 0}, "num_prev_frames"),
+        ({"seed": -1}, "seed"),
+    ],
+)
+def test_bad_arguments_name_the_argument(kwargs, name):
+    args = {"split": "train", "num_samples": 2, "height": H, "width": W, **kwargs}
+    with pytest.raises(ValueError, match=name):
+        SyntheticStreetDataset(**args)
+
+
+def test_index_out_of_range():
+    with pytest.raises(IndexError, match="out of range"):
+        small(n=2)[2]
+
+
+def test_datamodule_loaders():
+    dm = SyntheticDataModule(
+        height=H, width=W, batch_size=2, num_workers=0, num_train=3, num_val=2, num_test=2
+    )
+    train = dm.train_dataloader()
+    assert len(train) == 1 and train.drop_last and not dm.pin_memory  # CPU: nothing to pin for
+    batch = next(iter(train))
+    assert batch["image"].shape == (2, 3, H, W) and batch["K"].shape == (2, 3, 3)
+    assert dm.train_set.augment and not dm.val_set.augment and not dm.test_set.augment
+    val = list(dm.val_dataloader())
+    assert torch.equal(val[0]["image"][0], dm.val_set[0]["image"])  # not shuffled
+    assert SyntheticDataModule(num_workers=2).train_dataloader().persistent_workers
+    with pytest.raises(ValueError, match="batch_size"):
+        SyntheticDataModule(batch_size=0)
+    with pytest.raises(ValueError, match="num_workers"):
+        SyntheticDataModule(num_workers=-1)
+    with pytest.raises(ValueError, match="num_val"):
+        SyntheticDataModule(num_val=0)
+
+
+def test_training_config_builds_the_datamodule():
+    cfg = OmegaConf.load(ROOT / "conf" / "data" / "synthetic.yaml")
+    dm = instantiate(cfg, num_workers=0)
+    assert isinstance(dm, SyntheticDataModule)
+    assert (dm.train_set.height, dm.train_set.width, dm.batch_size) == (128, 416, 4)
+    assert dm.train_set.augment and dm.train_set.sensor_effects
+    assert (
+        len(dm.train_set) == cfg.num_train
+        and len(dm.val_set) == cfg.num_val
+        and len(dm.test_set) == cfg.num_test
+    )
+    assert np.isclose(dm.train_set.noise_std, cfg.noise_std)

@@ -1,0 +1,131 @@
+"""SyntheticWorld: rendering conventions, arbitrary-ray queries, endless streets, scene variety."""
+
+import math
+
+import numpy as np
+import pytest
+
+from selfsup_geo.data import SyntheticWorld, kitti_intrinsics
+from selfsup_geo.data.synthetic import CAMERA_HEIGHT
+from selfsup_geo.data.synthetic.raycast import BOX
+from selfsup_geo.data.synthetic.scene import FACADE
+
+H, W = 64, 208
+K = kitti_intrinsics(H, W)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return SyntheticWorld(key=(0, 0, 3))
+
+
+@pytest.fixture(scope="module")
+def view(world):
+    return world.render(world.camera_pose(0), K, H, W)
+
+
+def test_kitti_intrinsics():
+    np.testing.assert_allclose(
+        kitti_intrinsics(128, 416), [[0.58 * 416, 0, 208], [0, 1.92 * 128, 64], [0, 0, 1]]
+    )
+
+
+def test_render_shapes_and_sky(view):
+    image, depth, normals, surface = view
+    assert image.shape == (H, W, 3) and image.dtype == np.float32
+    assert depth.shape == (H, W) and depth.dtype == np.float32
+    assert normals.shape == (H, W, 3) and normals.dtype == np.float32
+    assert surface.shape == (H, W)
+    assert 0.0 <= image.min() and image.max() <= 1.0
+    sky = depth == 0
+    assert 0.01 < sky.mean() < 0.5  # some sky, mostly scene
+    assert np.all(normals[sky] == 0) and np.all(surface[sky] == -1) and np.all(surface[~sky] >= 0)
+    assert np.all(depth[~sky] > 0)
+
+
+def test_normals_unit_and_facing_the_camera(view):
+    _, depth, normals, _ = view
+    valid = depth > 0
+    np.testing.assert_allclose(np.linalg.norm(normals[valid], axis=-1), 1.0, atol=1e-5)
+    v, u = np.mgrid[0:H, 0:W]
+    X = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((H, W))], -1) * depth[..., None]
+    assert np.all(np.einsum("hwc,hwc->hw", normals, X)[valid] < 0)
+
+
+def test_road_below_the_camera(world, view):
+    """The bottom-centre pixel sees the road: normal points up (-y) and depth matches the camera height."""
+    _, depth, normals, _ = view
+    v, u = H - 1, W // 2
+    assert np.degrees(np.arccos(-normals[v, u, 1])) < 3.0  # up to the small pitch / roll of the drive
+    height = depth[v, u] * (v - K[1, 2]) / K[1, 1] / -normals[v, u, 1]
+    assert height == pytest.approx(CAMERA_HEIGHT, rel=0.05)
+
+
+def test_intersect_matches_render(world, view):
+    """Rays through pixel centres hit what the renderer saw: t = z-depth for camera-z unit directions."""
+    _, depth, normals, surface = view
+    T = world.camera_pose(0)
+    R_c2w, origin = T[:3, :3].T, -T[:3, :3].T @ T[:3, 3]
+    v, u = np.mgrid[0:H:3, 0:W:3]
+    cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], -1).reshape(-1, 3)
+    hits = world.intersect(np.broadcast_to(origin, cam.shape), cam @ R_c2w.T)
+    d, n, s = depth[v, u].ravel(), normals[v, u].reshape(-1, 3), surface[v, u].ravel()
+    same = s == hits.surface
+    assert same.mean() > 0.99  # float32 vs float64 may flip a pixel on a silhouette
+    sky = s == -1
+    assert np.all(np.isinf(hits.t[sky & same]))
+    np.testing.assert_allclose(hits.t[same & ~sky], d[same & ~sky], rtol=1e-3)
+    # Curved surfaces take their normal from the (float32 in images) hit point: a little looser there.
+    np.testing.assert_allclose(hits.normal[same & ~sky] @ R_c2w, n[same & ~sky], atol=1e-2)
+
+
+def test_intersect_arbitrary_rays(world):
+    """A LiDAR-like ring from above the camera: horizontal rays hit something or escape, never behind."""
+    origin = -world.camera_pose(0)[:3, :3].T @ world.camera_pose(0)[:3, 3] + [0.0, -0.3, 0.0]
+    az = np.linspace(0, 2 * math.pi, 360, endpoint=False)
+    dirs = np.stack([np.sin(az), np.full_like(az, 0.1), np.cos(az)], 1)  # slightly downwards, unit-ish
+    hits = world.intersect(origin[None].repeat(len(az), 0), dirs)
+    hit = np.isfinite(hits.t)
+    assert hit.mean() > 0.9 and np.all(hits.t[hit] > 0)
+    np.testing.assert_allclose(np.linalg.norm(hits.normal[hit], axis=1), 1.0, atol=1e-6)
+    assert np.all(np.einsum("ni,ni->n", hits.normal[hit], dirs[hit]) < 0)
+    assert np.all(hits.normal[~hit] == 0) and np.all(hits.surface[~hit] == -1)
+    with pytest.raises(ValueError, match="dirs"):
+        world.intersect(origin, dirs[:, :2])
+
+
+def test_streets_are_endless():
+    """Stretches of one street generated separately agree where they overlap (block-wise generation)."""
+    a = SyntheticWorld(key=(5,), z_range=(0.0, 200.0))
+    b = SyntheticWorld(key=(5,), z_range=(40.0, 260.0))
+    T = a.camera_pose(0).copy()
+    T[2, 3] -= 60.0  # a camera at z = 60 (+ start) looking down the street
+    ra, rb = a.render(T, K, H, W), b.render(T, K, H, W)
+    near = (ra.depth > 0) & (ra.depth < 100) & (rb.depth > 0) & (rb.depth < 100)
+    assert near.mean() > 0.5
+    np.testing.assert_array_equal(ra.image[near], rb.image[near])
+    np.testing.assert_array_equal(ra.depth[near], rb.depth[near])
+
+
+def test_facades_are_slanted():
+    """Facade yaws vary: many are neither parallel nor perpendicular to the street."""
+    yaws = []
+    for k in range(5):
+        p = SyntheticWorld(key=(0, 0, k)).primitives
+        yaws.append(np.degrees(np.abs(p.yaw[(p.material == FACADE) & (p.kind == BOX)])))
+    yaws = np.concatenate(yaws)
+    assert len(yaws) > 50
+    assert np.mean(yaws > 10.0) > 0.3 and yaws.max() > 30.0
+
+
+def test_is_planar(world, view):
+    planar = world.is_planar(view.surface)
+    assert not planar[view.depth == 0].any()
+    assert 0.8 < planar[view.depth > 0].mean() < 1.0  # trees and poles are curved
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="key"):
+        SyntheticWorld(key=(-1,))
+    with pytest.raises(ValueError, match="z_range"):
+        SyntheticWorld(key=0, z_range=(10.0, 5.0))
