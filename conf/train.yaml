@@ -19,7 +19,9 @@ task_name: train
 seed: 42
 # Resume: a checkpoint path, or "last" for the newest last.ckpt of this run directory.
 ckpt_path: null
-# Evaluate the best checkpoint on the test split after training.
+# Validate the untrained net first (logged as untrained/*), and evaluate the best checkpoint on the test split
+# after training (test/*).
+validate_untrained: true
 test: true
 # What main() returns, for sweepers (lower is better).
 optimized_metric: val/abs_rel

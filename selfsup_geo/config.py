@@ -20,4 +20,4 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
     from hydra import initialize_config_dir
 
     with initialize_config_dir(version_base="1.3", config_dir=str(CONFIG_DIR), job_name="selfsup_geo"):
-        return hydra_compose(config_name=config_name, overrides=overrides or [], return_hydra_config=True)
+        return hydra_compose(config_name=config_name, overrides=overrides or [])

@@ -6,6 +6,8 @@ defaults:
 trainer:
   fast_dev_run: true
   max_steps: 1
+callbacks:
+  lr_monitor: null   # needs a logger
 test: false
 data:
   num_workers: 0

@@ -11,6 +11,7 @@ depth_net:
   decoder: skip_conv
   scales: [0]
   max_inv_depth: 1.0
+  init_inv_depth: 0.05   # 20 m: start far, where disparities are a few pixels
 normal_net:
   _target_: selfsup_geo.models.NormalNet
   encoder: resnet50_1by2
@@ -21,3 +22,4 @@ pose_net:
 min_depth: 1.0e-3
 max_depth: 80.0
 loss_in_float32: true
+loss_scales: 4          # image-pyramid levels of the loss

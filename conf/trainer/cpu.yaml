@@ -1,12 +1,12 @@
-# Default trainer for this 2-core CPU machine: a few minutes of training on the synthetic world.
+# Default trainer for a 2-core CPU machine: about 10 minutes of training on the synthetic world.
 _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
 accelerator: cpu
 devices: 1
 precision: 32-true
-max_steps: 1500
+max_steps: 250
 max_epochs: -1
-val_check_interval: 250
+val_check_interval: 125
 check_val_every_n_epoch: null
 log_every_n_steps: 10
 num_sanity_val_steps: 1

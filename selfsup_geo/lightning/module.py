@@ -17,13 +17,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..eval import compute_depth_metrics, compute_normal_metrics
-from ..geometry import inv_depth_to_depth, normals_from_depth
+from ..geometry import inv_depth_to_depth, normals_from_depth, resize_intrinsics
 from ..losses import CompositeLoss, CompositeOutput
 
 __all__ = ["SelfSupGeoModule"]
 
 _NEEDS_NORMALS = {"normals", "normals_prev"}
 _NEEDS_PREV = {"inv_depth_prev", "normals_prev"}
+_IMAGE_KEYS = ("image", "image_stereo", "image_prev", "image_prev_stereo")
 
 
 class SelfSupGeoModule(L.LightningModule):
@@ -39,6 +40,10 @@ class SelfSupGeoModule(L.LightningModule):
         scheduler_interval: ``"step"`` or ``"epoch"``; scheduler_monitor: metric for ReduceLROnPlateau.
         min_depth, max_depth: evaluation range in metres (KITTI's Eigen protocol: 1e-3 and 80).
         loss_in_float32: under mixed precision, cast predictions to float32 and run the loss outside autocast.
+        loss_scales: levels of the image pyramid the loss is evaluated at (Garg et al., Depth-VO-Feat): level s
+            uses images area-downsampled by 2**s, intrinsics to match, and the net's prediction at that scale if
+            it makes one, else its finest prediction area-downsampled. Coarse levels see matches many pixels
+            away, which a bilinear warp at full resolution cannot; the cost is about 4/3 of one level.
     """
 
     def __init__(
@@ -54,8 +59,12 @@ class SelfSupGeoModule(L.LightningModule):
         min_depth: float = 1e-3,
         max_depth: float = 80.0,
         loss_in_float32: bool = True,
+        loss_scales: int = 1,
     ):
         super().__init__()
+        if isinstance(loss_scales, bool) or not isinstance(loss_scales, int) or not 1 <= loss_scales <= 6:
+            raise ValueError(f"loss_scales must be an integer in [1, 6], got {loss_scales!r}")
+        self.loss_scales = loss_scales
         self.depth_net, self.normal_net, self.pose_net, self.loss = depth_net, normal_net, pose_net, loss
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -98,18 +107,19 @@ class SelfSupGeoModule(L.LightningModule):
 
         Returns:
             ``inv_depth`` and (when the loss uses them) ``normals``, ``inv_depth_prev``, ``normals_prev``: lists
-            over scales, each upsampled to the input resolution; ``T_t_to_prev`` (B, 4, 4).
+            over the ``loss_scales`` pyramid levels, finest first; ``T_t_to_prev`` (B, 4, 4).
         """
         image = batch["image"]
         B = image.shape[0]
         frames = torch.cat([image, _require(batch, "image_prev")]) if self.uses_prev_geometry else image
         out: dict[str, Any] = {}
-        inv = _full_res_scales(self.depth_net(frames), image.shape[-2:])
+        size = image.shape[-2:]
+        inv = _pyramid(self.depth_net(frames), size, self.loss_scales)
         out["inv_depth"] = [x[:B] for x in inv]
         if self.uses_prev_geometry:
             out["inv_depth_prev"] = [x[B:] for x in inv]
         if self.uses_normals:
-            normals = _full_res_scales(self.normal_net(frames), image.shape[-2:], renormalise=True)
+            normals = _pyramid(self.normal_net(frames), size, self.loss_scales, renormalise=True)
             out["normals"] = [x[:B] for x in normals]
             if self.uses_prev_geometry:
                 out["normals_prev"] = [x[B:] for x in normals]
@@ -131,7 +141,7 @@ class SelfSupGeoModule(L.LightningModule):
         totals, weighted, raw, maps = [], {}, {}, {}
         autocast_off = torch.autocast(self.device.type, enabled=False) if self.loss_in_float32 else nullcontext()
         for s in range(n_scales):
-            inputs = dict(batch)
+            inputs = _batch_at(batch, predictions["inv_depth"][s].shape[-2:])
             for k, v in predictions.items():
                 inputs[k] = v[s] if isinstance(v, list) else v
             with autocast_off:
@@ -158,16 +168,24 @@ class SelfSupGeoModule(L.LightningModule):
         return out.total
 
     def validation_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
+        self._evaluate(batch, "val")
+
+    def test_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
+        self._evaluate(batch, "test")
+
+    def _evaluate(self, batch: Mapping[str, torch.Tensor], prefix: str) -> None:
         B = batch["image"].shape[0]
         if all(k in batch for k in ("image_prev", "image_stereo")):
             out = self.compute_loss(batch, self.predict_geometry(batch))
-            self.log_dict(out.log_dict("val"), on_epoch=True, batch_size=B, sync_dist=True)
+            self.log_dict(out.log_dict(prefix), on_epoch=True, batch_size=B, sync_dist=True)
         if "depth_gt" in batch:
-            self.log_dict(self.geometry_metrics(batch), on_epoch=True, batch_size=B, sync_dist=True)
+            metrics = {f"{prefix}/{k}": v for k, v in self.geometry_metrics(batch).items()}
+            self.log_dict(metrics, on_epoch=True, batch_size=B, sync_dist=True)
 
     def geometry_metrics(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
         """Depth metrics (metric scale, no median scaling: stereo fixes the scale) and normal angular errors
-        of NormalNet and of normals computed from the predicted depth, per image and averaged over the batch.
+        of NormalNet (``normals_net_*``) and of normals computed from the predicted depth
+        (``normals_from_depth_*``), per image and averaged over the batch.
         """
         pred = self(batch["image"])
         depth = pred["depth"].float().clamp(self.min_depth, self.max_depth)
@@ -176,7 +194,7 @@ class SelfSupGeoModule(L.LightningModule):
         per_image: list[dict[str, float]] = []
         for b in range(gt.shape[0]):
             m = compute_depth_metrics(gt[b][valid[b]], depth[b][valid[b]]) if valid[b].any() else {}
-            per_image.append({f"val/{k}": v for k, v in m.items()})
+            per_image.append(dict(m))
         if "normals_gt" in batch:
             K = batch["K"].to(depth.dtype)
             sources = {"normals_from_depth": normals_from_depth(depth, K)}
@@ -186,7 +204,7 @@ class SelfSupGeoModule(L.LightningModule):
                 for b in range(gt.shape[0]):
                     if valid[b].any():
                         m = compute_normal_metrics(batch["normals_gt"][b], normals[b], valid[b, 0])
-                        per_image[b].update({f"val/{name}_{k}": v for k, v in m.items()})
+                        per_image[b].update({f"{name}_{k}": v for k, v in m.items()})
         keys = sorted({k for d in per_image for k in d})
         return {k: sum(d[k] for d in per_image if k in d) / max(1, sum(k in d for d in per_image)) for k in keys}
 
@@ -214,18 +232,41 @@ def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
 
 
 def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
-    return pred[0] if isinstance(pred, (list, tuple)) else pred
+    return max(pred, key=lambda x: x.shape[-1]) if isinstance(pred, (list, tuple)) else pred
 
 
-def _full_res_scales(pred, size, renormalise: bool = False) -> list[torch.Tensor]:
-    """A net's output as a list over scales, each bilinearly upsampled to ``size`` (monodepth2's practice: the
-    loss is computed at the input resolution at every scale)."""
+def _batch_at(batch: Mapping[str, torch.Tensor], size) -> dict[str, torch.Tensor]:
+    """The batch with its images area-downsampled to ``size`` and ``K`` to match (other keys as they are)."""
+    H, W = batch["image"].shape[-2:]
+    if tuple(size) == (H, W):
+        return dict(batch)
+    out = dict(batch)
+    for key in _IMAGE_KEYS:
+        if key in batch:
+            out[key] = F.interpolate(batch[key], size=tuple(size), mode="area")
+    out["K"] = resize_intrinsics(batch["K"], (H, W), tuple(size))
+    return out
+
+
+def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.Tensor]:
+    """A net's output at ``levels`` pyramid levels of the input ``size``, finest first: level s is the net's own
+    prediction of that size if it has one, else its finest prediction area-downsampled (unit normals renormalised).
+    """
     preds = list(pred) if isinstance(pred, (list, tuple)) else [pred]
+    by_size = {tuple(x.shape[-2:]): x for x in preds}
+    finest = max(preds, key=lambda x: x.shape[-1])
     out = []
-    for x in preds:
-        if x.shape[-2:] != tuple(size):
-            x = F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+    for s in range(levels):
+        level_size = _level_size(size, s)
+        x = by_size.get(level_size)
+        if x is None:
+            x = F.interpolate(finest, size=level_size, mode="area")
             if renormalise:
                 x = x * x.pow(2).sum(1, keepdim=True).clamp_min(1e-12).rsqrt()
         out.append(x)
     return out
+
+
+def _level_size(size, s: int) -> tuple[int, int]:
+    """Size of pyramid level s: the nets' convention, ceil(H / 2**s) x ceil(W / 2**s)."""
+    return (-(-size[0] // 2**s), -(-size[1] // 2**s))

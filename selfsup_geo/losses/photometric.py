@@ -59,15 +59,22 @@ class PhotometricLoss(LossTerm):
         stereo: use the right image at t.
         temporal: use the left image at t-1 with the predicted pose.
         ssim_weight: 0 (paper) for plain L1; 0.85 mixes in SSIM.
+        intensity_scale: unit of the error: 1 for images in [0, 1], 255 for 8-bit grey levels. With images in
+            [0, 1] the paper's prior weights (13 for L_DN) outweigh the photometric gradient and depth stops
+            learning (docs/losses.md, "Units"); the shipped configs measure it in grey levels.
     """
 
-    def __init__(self, stereo: bool = True, temporal: bool = True, ssim_weight: float = 0.0):
+    def __init__(self, stereo: bool = True, temporal: bool = True, ssim_weight: float = 0.0,
+                 intensity_scale: float = 1.0):
         super().__init__()
         if not (stereo or temporal):
             raise ValueError("PhotometricLoss needs stereo=true or temporal=true (both false leaves nothing to warp)")
         if not 0.0 <= ssim_weight <= 1.0:
             raise ValueError(f"ssim_weight must be in [0, 1], got {ssim_weight}")
+        if not intensity_scale > 0:
+            raise ValueError(f"intensity_scale must be positive, got {intensity_scale}")
         self.stereo, self.temporal, self.ssim_weight = stereo, temporal, float(ssim_weight)
+        self.intensity_scale = float(intensity_scale)
 
     def forward(self, *, image: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,
                 image_stereo: torch.Tensor | None = None, T_stereo: torch.Tensor | None = None,
@@ -84,7 +91,7 @@ class PhotometricLoss(LossTerm):
                 raise KeyError(f"PhotometricLoss({src_name.split('_')[-1]}=true) needs {src_name!r} and "
                                f"{pose_name!r} in its inputs")
             warped, valid = inverse_warp(src, depth, pose, K)
-            error = photometric_error(image, warped, self.ssim_weight)
+            error = self.intensity_scale * photometric_error(image, warped, self.ssim_weight)
             total = total + masked_mean(error, valid)
             pixel_map = pixel_map + error.detach() * valid
         return TermOutput(total, pixel_map)

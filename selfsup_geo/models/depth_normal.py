@@ -7,6 +7,7 @@ the normal CNN."
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -60,6 +61,7 @@ class DepthNet(_EncoderDecoder):
         decoder_channels: skip_conv widths at strides 16, 8, 4, 2, 1 (None: derived from the encoder).
         max_inv_depth, min_inv_depth: the sigmoid is mapped to [min_inv_depth, max_inv_depth] (1/m), so
             depth >= 1 / max_inv_depth; with the default 1.0 the nearest representable depth is 1 m.
+        init_inv_depth: inverse depth the untrained net predicts (output bias); None keeps the sigmoid's 0.5.
 
     Shapes:
         image (B, 3, H, W) in [0, 1] -> inverse depth (B, 1, H, W); with several scales a list, in the order
@@ -82,14 +84,25 @@ class DepthNet(_EncoderDecoder):
         decoder_channels: Sequence[int] | None = None,
         max_inv_depth: float = 1.0,
         min_inv_depth: float = 0.0,
+        init_inv_depth: float | None = None,
     ) -> None:
         if not 0.0 <= min_inv_depth < max_inv_depth:
             raise ValueError(
                 f"need 0 <= min_inv_depth < max_inv_depth, got min={min_inv_depth}, max={max_inv_depth}"
             )
+        if init_inv_depth is not None and not min_inv_depth < init_inv_depth < max_inv_depth:
+            raise ValueError(f"init_inv_depth must lie strictly between min_inv_depth={min_inv_depth} and "
+                             f"max_inv_depth={max_inv_depth}, got {init_inv_depth}")
         super().__init__(encoder, decoder, scales, width_mult, decoder_channels)
         self.max_inv_depth = float(max_inv_depth)
         self.min_inv_depth = float(min_inv_depth)
+        if init_inv_depth is not None:
+            # Start far rather than at the middle of the range: a photometric loss only sees a few pixels
+            # around the current match, and the middle of [0, 1] 1/m is 2 m, tens of pixels of disparity off.
+            fraction = (init_inv_depth - self.min_inv_depth) / (self.max_inv_depth - self.min_inv_depth)
+            with torch.no_grad():
+                for conv in self.decoder.output_convs:
+                    conv.bias.fill_(math.log(fraction / (1.0 - fraction)))
 
     def _activate(self, logits: torch.Tensor) -> torch.Tensor:
         # Paper: "We use sigmoid activation at the end of the depth and normal network."

@@ -3,6 +3,6 @@
 scheduler:
   _target_: torch.optim.lr_scheduler.MultiStepLR
   _partial_: true
-  milestones: [1000]
+  milestones: [200]
   gamma: 0.1
 scheduler_interval: step
