@@ -129,3 +129,10 @@ def test_user_term_by_target_and_list_form(inputs):
     assert torch.allclose(out.raw["second_order"], expected)
     with pytest.raises(LossConfigError, match="cannot import"):
         CompositeLoss({"x": {"_target_": "no.such.Module", "weight": 1.0}})
+
+
+def test_required_inputs_follow_the_terms_options():
+    stereo_only = CompositeLoss({"photometric": {"weight": 1.0, "temporal": False}})
+    assert stereo_only.required_inputs == {"image", "inv_depth", "K", "image_stereo", "T_stereo"}
+    assert {"inv_depth_prev", "normals_prev", "T_t_to_prev"} <= load("full").required_inputs
+    assert "normals" not in load("baseline").required_inputs

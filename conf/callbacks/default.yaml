@@ -12,7 +12,7 @@ model_checkpoint:
 last_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
-  every_n_train_steps: 125
+  every_n_train_steps: 100
   save_top_k: 0
   save_last: true
 progress_bar:

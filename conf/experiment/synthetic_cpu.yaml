@@ -10,4 +10,4 @@ data:
   width: 416
   batch_size: 4
 trainer:
-  max_steps: 250
+  max_steps: 200

@@ -4,9 +4,9 @@ default_root_dir: ${paths.output_dir}
 accelerator: cpu
 devices: 1
 precision: 32-true
-max_steps: 250
+max_steps: 200
 max_epochs: -1
-val_check_interval: 125
+val_check_interval: 100
 check_val_every_n_epoch: null
 log_every_n_steps: 10
 num_sanity_val_steps: 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import Callable, NamedTuple
 
 import torch
@@ -29,6 +30,12 @@ class LossTerm(nn.Module):
 
     def forward(self, **inputs: torch.Tensor) -> TermOutput:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def needs(self) -> set[str]:
+        """Inputs this term will read: by default every name its ``forward`` takes. Terms whose options switch
+        inputs off (PhotometricLoss(temporal=False)) narrow it, so that the model skips those predictions."""
+        params = inspect.signature(self.forward).parameters.values()
+        return {p.name for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
 
 
 _REGISTRY: dict[str, type[LossTerm]] = {}

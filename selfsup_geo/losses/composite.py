@@ -149,9 +149,8 @@ class CompositeLoss(nn.Module):
     def required_inputs(self) -> set[str]:
         """Every input name some term needs: lets a model skip predictions that no term uses."""
         names: set[str] = set()
-        for name, (required, optional) in self._inputs.items():
-            names.update(required)
-            names.update(optional)
+        for term in self.terms.values():
+            names |= term.needs()
         return names
 
     def forward(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:

@@ -76,6 +76,14 @@ class PhotometricLoss(LossTerm):
         self.stereo, self.temporal, self.ssim_weight = stereo, temporal, float(ssim_weight)
         self.intensity_scale = float(intensity_scale)
 
+    def needs(self) -> set[str]:
+        names = {"image", "inv_depth", "K"}
+        if self.stereo:
+            names |= {"image_stereo", "T_stereo"}
+        if self.temporal:
+            names |= {"image_prev", "T_t_to_prev"}
+        return names
+
     def forward(self, *, image: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,
                 image_stereo: torch.Tensor | None = None, T_stereo: torch.Tensor | None = None,
                 image_prev: torch.Tensor | None = None, T_t_to_prev: torch.Tensor | None = None) -> TermOutput:

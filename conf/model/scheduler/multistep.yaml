@@ -3,6 +3,6 @@
 scheduler:
   _target_: torch.optim.lr_scheduler.MultiStepLR
   _partial_: true
-  milestones: [200]
+  milestones: [160]
   gamma: 0.1
 scheduler_interval: step
