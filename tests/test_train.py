@@ -46,6 +46,7 @@ def test_main_job_writes_its_run_directory(tiny_overrides, tmp_path):
     assert list((tmp_path / "checkpoints").glob("best-*.ckpt"))
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
     assert "test/abs_rel" in metrics and math.isfinite(metrics["test/abs_rel"])
+    assert math.isfinite(metrics["untrained/abs_rel"])  # the untrained net, validated before training
     ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)
     assert ckpt["selfsup_geo_config"]["model"]["depth_net"]["encoder"] == "resnet18_small"
 
@@ -152,3 +153,14 @@ def test_bf16_mixed_precision_on_cpu_gives_finite_losses(tiny_overrides):
     metrics = train(cfg)
     losses = {k: v for k, v in metrics.items() if "loss" in k}
     assert losses and all(math.isfinite(v) for v in losses.values()), losses
+
+
+def test_experiment_configs_compose():
+    paper = compose(["experiment=paper_kitti", "paths.output_dir=/tmp/unused"])
+    assert (paper.data.height, paper.data.width) == (160, 608)
+    assert paper.model.depth_net.encoder == "resnet50_1by2" and paper.model.depth_net.decoder == "skip_conv"
+    assert paper.model.optimizer.lr == 1e-3 and list(paper.model.optimizer.betas) == [0.9, 0.999]
+    assert paper.model.optimizer.eps == 1e-8 and paper.model.scheduler.factor == 0.1
+    assert dict(paper.loss.terms.depth_normal)["weight"] == 13.0
+    cpu = compose(["experiment=synthetic_cpu", "paths.output_dir=/tmp/unused"])
+    assert cpu.trainer.accelerator == "cpu" and cpu.model.depth_net.encoder == "resnet18_small"
