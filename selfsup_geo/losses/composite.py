@@ -155,8 +155,7 @@ class CompositeLoss(nn.Module):
 
     def forward(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:
         """Evaluate every term on ``inputs`` and add them up with their weights."""
-        out = CompositeOutput(total=None)  # type: ignore[arg-type]
-        total = None
+        weighted_terms, raw, maps = {}, {}, {}
         for name, term in self.terms.items():
             required, optional = self._inputs[name]
             missing = [k for k in required if k not in inputs]
@@ -167,13 +166,11 @@ class CompositeLoss(nn.Module):
             result = term(**kwargs)
             if not isinstance(result, TermOutput):
                 result = TermOutput(result)
-            weighted = self.weights[name] * result.loss
-            out.raw[name], out.weighted[name] = result.loss, weighted
+            raw[name], weighted_terms[name] = result.loss, self.weights[name] * result.loss
             if result.map is not None:
-                out.maps[name] = result.map
-            total = weighted if total is None else total + weighted
-        out.total = total
-        return out
+                maps[name] = result.map
+        total = torch.stack(list(weighted_terms.values())).sum()
+        return CompositeOutput(total, weighted_terms, raw, maps)
 
     def extra_repr(self) -> str:
         return ", ".join(f"{k}={w:g}" for k, w in self.weights.items())
