@@ -85,6 +85,9 @@ def train(cfg: DictConfig, extra_callbacks: list[L.Callback] | None = None) -> d
     model.run_config = OmegaConf.to_container(cfg, resolve=True)
     callbacks = _instantiate_all(cfg.get("callbacks"), "callbacks") + list(extra_callbacks or [])
     loggers = _instantiate_all(cfg.get("logger"), "logger")
+    if not loggers:
+        # Lightning refuses a LearningRateMonitor without a logger; with logger=none there is nothing to monitor.
+        callbacks = [c for c in callbacks if not isinstance(c, L.pytorch.callbacks.LearningRateMonitor)]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     for logger in trainer.loggers:
         logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
