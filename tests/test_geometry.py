@@ -200,3 +200,17 @@ def test_bad_shapes_name_the_argument():
         backproject(torch.ones(1, 1, H, W, dtype=torch.float64), torch.eye(4)[None])
     with pytest.raises(ValueError, match=r"\(B, 6\)"):
         pose_vec_to_mat(torch.zeros(2, 7))
+
+
+def test_unit_vectors_match_f_normalize_in_value_and_gradient():
+    from selfsup_geo.geometry.normals import unit_vectors
+
+    x = torch.randn(2, 3, 5, 7, dtype=torch.float64)
+    x[0, :, 0, 0] = 0.0  # the eps branch
+    a = x.clone().requires_grad_(True)
+    b = x.clone().requires_grad_(True)
+    w = torch.randn_like(x)
+    (unit_vectors(a) * w).sum().backward()
+    (torch.nn.functional.normalize(b, dim=1, eps=1e-8) * w).sum().backward()
+    assert torch.allclose(unit_vectors(x), torch.nn.functional.normalize(x, dim=1, eps=1e-8), atol=1e-12)
+    assert torch.allclose(a.grad, b.grad, atol=1e-9)

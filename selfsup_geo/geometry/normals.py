@@ -12,7 +12,16 @@ import torch.nn.functional as F
 from ._checks import check_map, check_matrix
 from .camera import backproject
 
-__all__ = ["normals_from_depth", "orient_to_camera", "rotate_normals"]
+__all__ = ["normals_from_depth", "orient_to_camera", "rotate_normals", "unit_vectors"]
+
+
+def unit_vectors(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """``x / max(|x|, eps)`` along dim 1 of a (B, C, H, W) map, like ``F.normalize(x, dim=1, eps=eps)``.
+
+    Written as a sum of squares and ``rsqrt`` because torch's CPU vector norm over the channel dimension of an
+    NCHW map is 10-20x slower than this (benchmarks/bench_loss.py); the values and gradients are the same.
+    """
+    return x * x.pow(2).sum(1, keepdim=True).clamp_min(eps * eps).rsqrt()
 
 
 def orient_to_camera(normals: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -52,8 +61,8 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
     up = padded[:, :, :-2, 1:-1] - centre
     total = torch.zeros_like(points)
     for a, b in ((right, down), (down, left), (left, up), (up, right)):
-        total = total + F.normalize(torch.linalg.cross(a, b, dim=1), dim=1, eps=eps)
-    normals = F.normalize(total, dim=1, eps=eps)
+        total = total + unit_vectors(torch.linalg.cross(a, b, dim=1), eps)
+    normals = unit_vectors(total, eps)
     return orient_to_camera(normals, points)
 
 

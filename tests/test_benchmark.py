@@ -1,0 +1,53 @@
+"""The ablation command: every run differs only in loss and seed; results are tabulated and cached."""
+
+import json
+
+from selfsup_geo.benchmark import QUICK, Budget, format_tables, main, run_overrides
+
+
+def test_runs_differ_only_in_loss_and_seed(tmp_path):
+    a = run_overrides("baseline", 0, QUICK, tmp_path / "a", ["data.num_workers=0"])
+    b = run_overrides("full", 1, QUICK, tmp_path / "b", ["data.num_workers=0"])
+    differing = {x.split("=")[0] for x in set(a) ^ set(b)}
+    assert differing == {"loss", "seed", "paths.output_dir"}
+    assert "test=false" in a and f"trainer.max_steps={QUICK.steps}" in a
+
+
+def test_tables_report_mean_spread_and_paired_differences():
+    def run(abs_rel, net=None):
+        r = {"abs_rel": abs_rel, "sq_rel": 1.0, "rmse": 5.0, "rmse_log": 0.2, "a1": 0.8, "a2": 0.9, "a3": 0.95,
+             "normals_from_depth_mean": 30.0, "normals_from_depth_median": 20.0, "normals_from_depth_a11": 0.3,
+             "normals_from_depth_a22": 0.5, "normals_from_depth_a30": 0.6}
+        if net is not None:
+            r.update({f"normals_net_{k}": v for k, v in
+                      {"mean": net, "median": 15.0, "a11": 0.4, "a22": 0.6, "a30": 0.7}.items()})
+        return r
+
+    results = {"baseline": {0: run(0.20), 1: run(0.22)}, "full": {0: run(0.18, 25.0), 1: run(0.21, 28.0)}}
+    text = format_tables(results)
+    assert "| Stereo + Inv.Depth.Smoothness | 0.210 ± 0.014 |" in text
+    assert "| Stereo + Normal + Temporal | -0.015 ± 0.007 |" in text  # paired: -0.02 and -0.01
+    assert "| 2/2 |" in text  # full wins on abs_rel for both seeds; NormalNet beats depth normals in both runs
+    assert "NormalNet | 26.50 ± 2.12" in text
+
+
+def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
+    out = tmp_path / "ablation"
+    args = ["ablation", "--steps", "1", "--size", "32x96", "--num-test", "2", "--seeds", "0",
+            "--losses", "baseline", "stereo_normal", "--out", str(out), "--",
+            "data.num_workers=0", "data.num_train=2", "data.num_val=2", "data.batch_size=2", "logger=none"]
+    assert main(args) == 0
+    saved = json.loads((out / "results.json").read_text())
+    assert set(saved["results"]) == {"baseline", "stereo_normal"}
+    assert "normals_net_mean" in saved["results"]["stereo_normal"]["0"]
+    assert "normals_net_mean" not in saved["results"]["baseline"]["0"]
+    assert "Table I" in (out / "tables.md").read_text() and (out / "results.csv").exists()
+
+    import selfsup_geo.train
+
+    def no_training(cfg):
+        raise AssertionError("a finished run must not be trained again")
+
+    monkeypatch.setattr(selfsup_geo.train, "train", no_training)
+    assert main(args) == 0
+    assert Budget(1, 32, 96, 4, 2).overrides()[0] == "trainer.max_steps=1"
