@@ -1,5 +1,23 @@
-"""Datasets: the embedded synthetic street world (default) and, alongside it, real-data modules."""
+"""Datasets: the embedded synthetic street world (default) and, alongside it, real-data modules (KITTI)."""
 
+from .kitti import (
+    KittiCalibration,
+    KittiDataModule,
+    KittiFormatError,
+    KittiRawDataset,
+    OdometryCalibration,
+    SplitEntry,
+    generate_depth_map,
+    load_raw_calibration,
+    load_velodyne_points,
+    read_calib_file,
+    read_disparity_png,
+    read_image,
+    read_odometry_calib,
+    read_odometry_poses,
+    read_split_file,
+    read_train_mapping,
+)
 from .synthetic import (
     RayHits,
     Rendering,
@@ -10,10 +28,26 @@ from .synthetic import (
 )
 
 __all__ = [
+    "KittiCalibration",
+    "KittiDataModule",
+    "KittiFormatError",
+    "KittiRawDataset",
+    "OdometryCalibration",
     "RayHits",
     "Rendering",
+    "SplitEntry",
     "SyntheticDataModule",
     "SyntheticStreetDataset",
     "SyntheticWorld",
+    "generate_depth_map",
     "kitti_intrinsics",
+    "load_raw_calibration",
+    "load_velodyne_points",
+    "read_calib_file",
+    "read_disparity_png",
+    "read_image",
+    "read_odometry_calib",
+    "read_odometry_poses",
+    "read_split_file",
+    "read_train_mapping",
 ]

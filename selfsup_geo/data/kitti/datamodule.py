@@ -1,0 +1,99 @@
+"""``KittiDataModule``: KITTI raw training (eigen_zhou), validation with velodyne depth, and the Eigen test split."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from .raw import KittiRawDataset, collate_skip_bad
+
+
+def _split_path(split_dir: Path, split: str | Path) -> Path:
+    split = Path(split)
+    return split if split.is_absolute() else split_dir / split
+
+
+class KittiDataModule(L.LightningDataModule):
+    """KITTI raw splits in monodepth2's format (docs/kitti.md).
+
+    Args:
+        root: raw-data root (``data.root``): the date folders, each with its calibration and drives.
+        train_split, val_split, test_split: split files, relative to ``split_dir`` unless absolute; test_split None
+            tests on the validation split (conf/data/kitti_eigen.yaml sets the Eigen test split).
+        height, width: network input size (the paper: 160x608).
+        augment, flip: photometric jitter and mirror augmentation of the training split.
+        on_bad_file: "error" or "skip" (every split); skipped samples are counted in the batch key ``skipped``.
+        split_dir: folder of the split files; None = ``root/splits`` (monodepth2's ``splits/`` copied there).
+        seed: order of the shuffled training split.
+        num_workers: > 0 uses persistent workers; pin_memory None = whether CUDA is available.
+
+    Training samples have both stereo pairs; validation samples too, plus ``depth_gt`` (so the module's losses and
+    depth metrics run on them); test samples only ``image``, ``K``, ``T_stereo`` and ``depth_gt``.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        train_split: str | Path = "eigen_zhou/train_files.txt",
+        val_split: str | Path = "eigen_zhou/val_files.txt",
+        test_split: str | Path | None = None,
+        height: int = 160,
+        width: int = 608,
+        batch_size: int = 8,
+        num_workers: int = 4,
+        augment: bool = True,
+        flip: bool = True,
+        on_bad_file: str = "error",
+        split_dir: str | Path | None = None,
+        seed: int = 0,
+        pin_memory: bool | None = None,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        root = Path(root)
+        split_dir = root / "splits" if split_dir is None else Path(split_dir)
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size <= 0:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        if isinstance(num_workers, bool) or not isinstance(num_workers, (int, np.integer)) or num_workers < 0:
+            raise ValueError(f"num_workers must be a non-negative integer, got {num_workers!r}")
+        self.batch_size, self.num_workers, self.seed = int(batch_size), int(num_workers), int(seed)
+        self.pin_memory = torch.cuda.is_available() if pin_memory is None else bool(pin_memory)
+        common = {"height": height, "width": width, "on_bad_file": on_bad_file}
+        # Built eagerly (nothing is decoded until indexed) so a bad root, split or calibration fails here.
+        self.train_set = KittiRawDataset(root, _split_path(split_dir, train_split), augment=augment, flip=flip,
+                                         **common)  # fmt: skip
+        self.val_set = KittiRawDataset(root, _split_path(split_dir, val_split), load_depth_gt=True, **common)
+        self.test_set = (
+            self.val_set if test_split is None else
+            KittiRawDataset(root, _split_path(split_dir, test_split), with_stereo=False, with_prev=False,
+                            load_depth_gt=True, **common)
+        )  # fmt: skip
+
+    def _loader(self, dataset: KittiRawDataset, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            generator=torch.Generator().manual_seed(self.seed) if shuffle else None,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            pin_memory=self.pin_memory,
+            drop_last=shuffle and len(dataset) >= self.batch_size,
+            collate_fn=collate_skip_bad,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.test_set, shuffle=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader(self.test_set, shuffle=False)
