@@ -23,3 +23,11 @@ model_summary:
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step
+# A grid of image / depth / normals / normals from depth / ground truth / loss maps, to TensorBoard and to
+# <run dir>/visualizations/*.png, every `every_n_steps` optimiser steps and at each validation (docs/usage.md).
+visualization:
+  _target_: selfsup_geo.lightning.visualization.VisualizationCallback
+  every_n_steps: 500
+  num_images: 2
+  at_validation: true
+  columns: 4          # panels per line; each image's panels wrap onto several lines
