@@ -25,3 +25,25 @@ validate_untrained: true
 test: true
 # What main() returns, for sweepers (lower is better).
 optimized_metric: val/abs_rel
+
+# ---- reliability (docs/reliability.md) ----
+# last.ckpt is written every N optimiser steps (and at the end), atomically: a run killed at any moment and
+# restarted with `ckpt_path=last` (same run directory) loses at most the steps since the last write.
+checkpoint_every_n_steps: 100
+# A run resumed in the middle of an epoch continues that epoch's data order where it stopped (the training
+# DataLoader becomes a ResumableDataLoader), and the torch/numpy/python RNG states travel in checkpoints.
+resumable_data: true
+save_rng_state: true
+# A non-finite loss or gradient: `skip` leaves weights, optimiser state and BatchNorm statistics as they were and
+# counts the step (train/nonfinite_skipped), stopping after `max_consecutive_skips` in a row; `stop` saves
+# checkpoints/nonfinite-step<N>.ckpt and ends the run with a message naming the loss term; `off` checks nothing.
+nonfinite:
+  action: skip
+  max_consecutive_skips: 20
+
+# In a multirun a failed job leaves <job dir>/failed.txt and returns NaN, and the others go on; at the end,
+# <sweep dir>/sweep_summary.yaml lists each job's optimized_metric or its failure.
+hydra:
+  callbacks:
+    sweep_summary:
+      _target_: selfsup_geo.lightning.reliability.SweepSummary

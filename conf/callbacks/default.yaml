@@ -1,5 +1,5 @@
-# Checkpoints in <run dir>/checkpoints: last.ckpt every `every_n_train_steps` optimiser steps (and at the end),
-# and the best one by val/abs_rel.
+# Checkpoints in <run dir>/checkpoints: last.ckpt every `checkpoint_every_n_steps` optimiser steps (top-level key
+# in conf/train.yaml; and at the end), and the best one by val/abs_rel. Written atomically (trainer.plugins).
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
@@ -10,11 +10,12 @@ model_checkpoint:
   save_last: false
   auto_insert_metric_name: false
 last_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: selfsup_geo.lightning.reliability.LastCheckpoint   # a ModelCheckpoint that also writes at the end
   dirpath: ${paths.output_dir}/checkpoints
-  every_n_train_steps: 100
+  every_n_train_steps: ${checkpoint_every_n_steps}
   save_top_k: 0
   save_last: true
+  enable_version_counter: false   # always last.ckpt (never last-v1.ckpt), so that ckpt_path=last finds it
 progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar
 model_summary:

@@ -13,3 +13,6 @@ num_sanity_val_steps: 1
 gradient_clip_val: null
 deterministic: false
 benchmark: false
+# Every checkpoint write is atomic (temp file in the same folder, fsync, rename): a kill never corrupts last.ckpt.
+plugins:
+  - _target_: selfsup_geo.lightning.reliability.AtomicCheckpointIO

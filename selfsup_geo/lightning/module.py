@@ -163,8 +163,22 @@ class SelfSupGeoModule(L.LightningModule):
     # ---- training and validation -----------------------------------------------------------------------------
 
     def training_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        """The loss of one batch. Its detached terms stay in ``self.last_train_output`` (a CompositeOutput without
+        maps) for callbacks that inspect the step: the non-finite guard names the term that went bad from it.
+
+        A batch key ``skipped`` (samples dropped for a bad file, KITTI's ``on_bad_file="skip"``) is added up and
+        logged as ``train/skipped_samples``, the count since the run (or resume) started, summed over ranks.
+        """
         out = self.compute_loss(batch, self.predict_geometry(batch))
-        self.log_dict(out.log_dict("train"), on_step=True, on_epoch=False, batch_size=batch["image"].shape[0])
+        self.last_train_output = CompositeOutput(
+            out.total.detach(), {k: v.detach() for k, v in out.weighted.items()},
+            {k: v.detach() for k, v in out.raw.items()})
+        B = batch["image"].shape[0]
+        self.log_dict(out.log_dict("train"), on_step=True, on_epoch=False, batch_size=B)
+        if "skipped" in batch:
+            self.skipped_samples = getattr(self, "skipped_samples", 0) + int(batch["skipped"])
+            self.log("train/skipped_samples", float(self.skipped_samples), on_step=True, on_epoch=False,
+                     batch_size=B, sync_dist=True, reduce_fx="sum")
         return out.total
 
     def validation_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:

@@ -54,7 +54,8 @@ def _options(cls: type) -> dict[str, inspect.Parameter]:
 
 def _check_weight(name: str, weight: Any) -> float:
     if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not math.isfinite(weight) or weight < 0:
-        raise LossConfigError(f"loss term {name!r}: weight must be a finite number >= 0, got {weight!r}")
+        raise LossConfigError(f"loss term {name!r}: weight must be a finite number >= 0, got {weight!r} "
+                              f"({type(weight).__name__}); set it with loss.terms.{name}.weight=<number>")
     return float(weight)
 
 
@@ -133,6 +134,10 @@ class CompositeLoss(nn.Module):
             self.weights[name] = weight
         if not self.terms:
             raise LossConfigError("every loss term is disabled; enable at least one")
+        if not any(self.weights.values()):
+            # A zero total has zero gradients: training would run and learn nothing.
+            raise LossConfigError(f"every loss weight is 0 ({', '.join(self.weights)}): the loss could not train "
+                                  "anything; give one term a positive weight (drop terms with `enabled: false`)")
         self._inputs = {name: _inputs_of(term) for name, term in self.terms.items()}
 
     @staticmethod
