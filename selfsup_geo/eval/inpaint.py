@@ -1,0 +1,185 @@
+"""Dense depth from sparse depth by colorization (the NYU Depth v2 toolbox's ``fill_depth_colorization``).
+
+Levin, Lischinski and Weiss, "Colorization using Optimization" (SIGGRAPH 2004), applied to depth as Silberman
+et al. do for NYU v2: every pixel's depth should be the weighted mean of its 3x3 neighbours', with weights
+that fall off with the grey-level difference, and the known pixels should keep their value:
+
+    g = grey image (MATLAB rgb2gray: 0.2989 R + 0.5870 G + 0.1140 B)
+    for pixel c with in-image neighbours n (8 inside, fewer on the border):
+        var_c  = mean over the window (centre included) of (g - mean g)^2     (population variance)
+        csig_c = max(0.6 var_c, -min_n (g_n - g_c)^2 / log(0.01), 2e-6)
+        w_cn   = exp(-(g_n - g_c)^2 / csig_c),  normalised so that sum_n w_cn = 1
+    A = I - W  (A_cc = 1, A_cn = -w_cn),  M = alpha * diag(known)
+    (A + M) x = M d / max(d),   depth = x * max(d)
+
+The floor -min/log(0.01) makes the most similar neighbour weigh at least 0.01 before normalisation. The toolbox
+scales depth by its maximum before solving; the system is linear, so that changes nothing but rounding.
+
+Solving: the matrix is a 9-point stencil on the pixel grid with rows weakly diagonally dominant (|A_cc| >= sum
+of |A_cn|, strictly at known pixels). No weight is 0: a window of n <= 9 values holding g_c and g_n has variance
+>= (g_n - g_c)^2 / (2n), so w_cn >= exp(-2n / 0.6) >= exp(-30) before normalisation. The grid graph is therefore
+connected, and with one known pixel the matrix is irreducibly diagonally dominant: non-singular, and Gaussian
+elimination needs no pivoting. ``solver="nested_dissection"`` (default) orders the unknowns by geometric nested
+dissection of the grid (a one-pixel row or column separates two halves of a 9-point grid; halves first,
+separator last, recursively), the fill-reducing order for grid graphs, and factorises with SuperLU in that order
+without pivoting. ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial
+pivoting), the reference. Both are direct and agree to rounding; benchmarks/bench_inpaint.py times them.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = [
+    "GREY_WEIGHTS",
+    "INPAINT_SOLVERS",
+    "colorization_system",
+    "fill_depth_colorization",
+    "nested_dissection_order",
+]
+
+GREY_WEIGHTS = np.array([0.2989, 0.5870, 0.1140])  # MATLAB rgb2gray, which the toolbox uses
+INPAINT_SOLVERS = ("nested_dissection", "spsolve")
+_OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
+_LOG_001 = math.log(0.01)
+_CSIG_FLOOR = 2e-6
+_ND_LEAF = 8  # regions of at most this many pixels are not cut further (measured: 4-32 cost the same)
+
+
+def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "nested_dissection") -> np.ndarray:
+    """Inpaint a sparse depth map guided by its image (NYU v2 toolbox colorization).
+
+    Args:
+        rgb: (H, W, 3) float image in [0, 1] (numpy array or tensor).
+        depth: (H, W) depth, 0 = missing; known values positive and finite.
+        alpha: weight of the known values (the toolbox's 1: known pixels move a little towards their neighbours).
+        solver: ``"nested_dissection"`` (fast direct solve) or ``"spsolve"`` (SciPy's default direct solve).
+
+    Returns:
+        (H, W) float64 dense depth, in the units of ``depth``.
+
+    Example:
+        >>> rgb = np.full((8, 10, 3), 0.5)
+        >>> d = np.zeros((8, 10)); d[::3, ::3] = 4.0
+        >>> bool(np.allclose(fill_depth_colorization(rgb, d), 4.0))
+        True
+    """
+    rgb, depth = _check_inputs(rgb, depth)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.floating)) or not alpha > 0:
+        raise ValueError(f"alpha must be a positive number, got {alpha!r}")
+    if solver not in INPAINT_SOLVERS:
+        raise ValueError(f"solver must be one of {', '.join(INPAINT_SOLVERS)}, got {solver!r}")
+    known = depth > 0
+    scale = float(depth.max())
+    A = colorization_system(rgb, known, alpha)
+    b = (alpha * known * (depth / scale)).ravel()
+    x = _solve_nested_dissection(A, b, depth.shape) if solver == "nested_dissection" else spla.spsolve(A.tocsc(), b)
+    return x.reshape(depth.shape) * scale
+
+
+def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) -> sp.csr_matrix:
+    """The (H*W, H*W) matrix ``A + alpha * diag(known)`` of the colorization inpainting (row-major pixels).
+
+    Args:
+        rgb: (H, W, 3) float image in [0, 1]; known: (H, W) bool, the pixels with depth.
+    """
+    H, W = known.shape
+    grey = rgb.astype(np.float64) @ GREY_WEIGHTS
+    padded = np.pad(grey, 1)
+    inside = np.pad(np.ones((H, W), bool), 1)
+    neighbours = np.stack([padded[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in _OFFSETS])  # (8,H,W)
+    valid = np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in _OFFSETS])
+
+    # Window statistics over the in-image neighbours plus the centre.
+    count = valid.sum(0) + 1
+    mean = (np.where(valid, neighbours, 0.0).sum(0) + grey) / count
+    var = (np.where(valid, (neighbours - mean) ** 2, 0.0).sum(0) + (grey - mean) ** 2) / count
+    diff2 = np.where(valid, (neighbours - grey) ** 2, np.inf)
+    csig = np.maximum(np.maximum(0.6 * var, -diff2.min(0) / _LOG_001), _CSIG_FLOOR)
+    weights = np.where(valid, np.exp(-np.where(valid, diff2, 0.0) / csig), 0.0)
+    weights /= weights.sum(0)
+
+    # CSR directly: each row holds its in-image window in raster order (centre in the middle), so the column
+    # indices of a row come out sorted and no COO sort is needed.
+    H9 = H * W
+    vals = np.concatenate([-weights[:4], (1.0 + alpha * known)[None], -weights[4:]]).reshape(9, H9).T
+    offsets = np.array([dy * W + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    cols = np.arange(H9)[:, None] + offsets
+    keep = np.concatenate([valid[:4], np.ones((1, H, W), bool), valid[4:]]).reshape(9, H9).T
+    indptr = np.concatenate([[0], np.cumsum(keep.sum(1))])
+    return sp.csr_matrix((vals[keep], cols[keep], indptr), shape=(H9, H9))
+
+
+def nested_dissection_order(height: int, width: int, leaf: int = _ND_LEAF) -> np.ndarray:
+    """A nested-dissection permutation of the row-major pixels of a (height, width) grid, 9-point stencil.
+
+    Cut the longer side of a region with a one-pixel line (it separates the two halves also for diagonal
+    neighbours), order the two halves recursively, the separator after them; regions of <= ``leaf`` pixels are
+    kept in row-major order. Returns (height*width,) int64: position k holds the pixel eliminated k-th.
+    """
+    return _nested_dissection_order(int(height), int(width), int(leaf)).copy()
+
+
+@lru_cache(maxsize=8)
+def _nested_dissection_order(height: int, width: int, leaf: int) -> np.ndarray:
+    index = np.arange(height * width).reshape(height, width)
+    parts: list[np.ndarray] = []
+    stack = [(0, height, 0, width, False)]  # (r0, r1, c0, c1, is_separator); LIFO: push in reverse order
+    while stack:
+        r0, r1, c0, c1, is_separator = stack.pop()
+        h, w = r1 - r0, c1 - c0
+        if h <= 0 or w <= 0:
+            continue
+        if is_separator or h * w <= leaf or (h < 3 and w < 3):
+            parts.append(index[r0:r1, c0:c1].ravel())
+        elif w >= h:
+            m = c0 + w // 2
+            stack += [(r0, r1, m, m + 1, True), (r0, r1, m + 1, c1, False), (r0, r1, c0, m, False)]
+        else:
+            m = r0 + h // 2
+            stack += [(m, m + 1, c0, c1, True), (m + 1, r1, c0, c1, False), (r0, m, c0, c1, False)]
+    return np.concatenate(parts)
+
+
+def _solve_nested_dissection(A: sp.csr_matrix, b: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Solve A x = b by LU in nested-dissection order, diagonal pivots only (A is diagonally dominant)."""
+    order = _nested_dissection_order(shape[0], shape[1], _ND_LEAF)
+    A_nd = A[order][:, order].tocsc()
+    lu = spla.splu(A_nd, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    x = np.empty_like(b)
+    x[order] = lu.solve(b[order])
+    return x
+
+
+def _check_inputs(rgb, depth) -> tuple[np.ndarray, np.ndarray]:
+    rgb, depth = _as_numpy(rgb), _as_numpy(depth)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must be an (H, W, 3) image, got shape {rgb.shape}")
+    if depth.ndim != 2 or depth.shape != rgb.shape[:2]:
+        raise ValueError(f"depth must be (H, W) = {rgb.shape[:2]} like rgb, got shape {depth.shape}")
+    if not np.issubdtype(rgb.dtype, np.floating):
+        raise ValueError(f"rgb must be a float image in [0, 1], got dtype {rgb.dtype} "
+                         "(divide an 8-bit image by 255)")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth must be a float array (0 = missing), got dtype {depth.dtype}")
+    if not np.isfinite(rgb).all() or rgb.min() < 0 or rgb.max() > 1:
+        raise ValueError(f"rgb must be finite and in [0, 1], got values in [{np.nanmin(rgb)}, {np.nanmax(rgb)}]")
+    if not np.isfinite(depth).all() or (depth < 0).any():
+        raise ValueError("depth must be finite and non-negative, with 0 for missing pixels "
+                         f"(found {int((~np.isfinite(depth)).sum())} non-finite, {int((depth < 0).sum())} negative)")
+    if min(depth.shape) < 2:
+        raise ValueError(f"depth and rgb must be at least 2x2 pixels, got {depth.shape}")
+    if not (depth > 0).any():
+        raise ValueError(f"depth has no known pixel (all {depth.size} are 0): nothing to inpaint from")
+    return rgb.astype(np.float64), depth.astype(np.float64)
+
+
+def _as_numpy(x) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
