@@ -21,11 +21,11 @@ import torch
 from hydra.utils import instantiate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import reference_loss  # noqa: E402
+import reference_loss
 
-from selfsup_geo.config import compose  # noqa: E402
-from selfsup_geo.data import SyntheticStreetDataset  # noqa: E402
-from selfsup_geo.geometry import pose_vec_to_mat  # noqa: E402
+from selfsup_geo.config import compose
+from selfsup_geo.data import SyntheticStreetDataset
+from selfsup_geo.geometry import pose_vec_to_mat
 
 
 def make_inputs(height: int, width: int, batch: int, seed: int = 0) -> dict[str, torch.Tensor]:

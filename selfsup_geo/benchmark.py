@@ -139,8 +139,8 @@ def format_tables(results: dict[str, dict[int, dict[str, float]]]) -> str:
             cells = [_cell(v, d) for v, d in zip(values, digits)]
             lines.append(f"| {LOSS_LABELS.get(loss, loss)} | {label} | " + " | ".join(cells) + " |")
     if "baseline" in results and len(results) > 1:
-        lines += ["", "**Paired differences against the baseline** (same seed; negative = lower than the baseline; "
-                  "`wins` = seeds where the method is better)", "",
+        lines += ["", ("**Paired differences against the baseline** (same seed; negative = lower than the baseline; "
+                       "`wins` = seeds where the method is better)"), "",
                   "| Method | Δ abs_rel | Δ rmse | Δ a1 | wins abs_rel | Δ normals-from-depth mean (deg) |",
                   "|---|---|---|---|---|---|"]
         base = results["baseline"]

@@ -13,7 +13,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CheckpointError", "load_checkpoint", "load_module", "architecture_mismatch"]
+__all__ = ["CheckpointError", "architecture_mismatch", "load_checkpoint", "load_module"]
 
 CONFIG_KEY = "selfsup_geo_config"
 

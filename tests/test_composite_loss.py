@@ -2,10 +2,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from _analytic import plane_sequence
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from _analytic import plane_sequence
 from selfsup_geo.losses import CompositeLoss, LossConfigError, LossTerm, TermOutput, available_terms
 from selfsup_geo.losses import functional as LF
 

@@ -4,10 +4,10 @@ import math
 from pathlib import Path
 
 import torch
+from user_prior.second_order import SecondOrderSmoothness, second_order_smoothness
 
 from selfsup_geo.config import compose
 from selfsup_geo.train import train
-from user_prior.second_order import SecondOrderSmoothness, second_order_smoothness
 
 USER_CONF = Path(__file__).parent / "user_prior" / "conf"
 

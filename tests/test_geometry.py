@@ -3,9 +3,9 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
+from _analytic import inverse_depth_of_plane, kitti_like_K, plane_normal, render_plane
 from scipy.spatial.transform import Rotation
 
-from _analytic import inverse_depth_of_plane, kitti_like_K, plane_normal, render_plane
 from selfsup_geo.geometry import (
     backproject,
     crop_intrinsics,
@@ -130,7 +130,7 @@ def test_inverse_warp_gradcheck():
     depth = (torch.rand(1, 1, 6, 8, dtype=torch.float64) + 4).requires_grad_(True)
     # A generic pose: with ty = 0 every sample lands on an integer row, where bilinear sampling has a kink.
     vec = torch.tensor([[0.1, 0.013, 0.05, 0.007, 0.01, 0.003]], dtype=torch.float64, requires_grad=True)
-    fn = lambda s, d, v: inverse_warp(s, d, pose_vec_to_mat(v), K)[0]  # noqa: E731
+    fn = lambda s, d, v: inverse_warp(s, d, pose_vec_to_mat(v), K)[0]
     assert torch.autograd.gradcheck(fn, (src, depth, vec), atol=1e-6)
 
 

@@ -3,8 +3,8 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
+from _analytic import kitti_like_K, plane_sequence
 
-from _analytic import kitti_like_K, plane_normal, plane_sequence
 from selfsup_geo.geometry import pose_vec_to_mat, rotate_normals
 from selfsup_geo.losses import (
     DepthNormalConsistency,

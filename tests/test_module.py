@@ -2,8 +2,8 @@
 
 import pytest
 import torch
-
 from _analytic import plane_sequence
+
 from selfsup_geo.geometry import inv_depth_to_depth
 from selfsup_geo.lightning import SelfSupGeoModule
 from selfsup_geo.lightning.module import _batch_at, _pyramid

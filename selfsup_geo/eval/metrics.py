@@ -9,8 +9,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["compute_depth_metrics", "compute_normal_metrics", "angular_error_deg", "DEPTH_METRICS",
-           "NORMAL_METRICS"]
+__all__ = [
+    "DEPTH_METRICS",
+    "NORMAL_METRICS",
+    "angular_error_deg",
+    "compute_depth_metrics",
+    "compute_normal_metrics",
+]
 
 DEPTH_METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 NORMAL_METRICS = ("mean", "median", "a11", "a22", "a30")

@@ -13,9 +13,9 @@ from .warp import inverse_warp, project_to_source, sample
 
 __all__ = [
     "INV_DEPTH_EPS",
-    "inv_depth_to_depth",
     "backproject",
     "crop_intrinsics",
+    "inv_depth_to_depth",
     "inverse_warp",
     "invert_pose",
     "normals_from_depth",

@@ -12,7 +12,7 @@ from kornia.geometry.depth import depth_to_3d_v2
 
 from ._checks import check_map, check_matrix
 
-__all__ = ["backproject", "project", "pixel_rays", "scale_intrinsics", "resize_intrinsics", "crop_intrinsics"]
+__all__ = ["backproject", "crop_intrinsics", "pixel_rays", "project", "resize_intrinsics", "scale_intrinsics"]
 
 
 def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:

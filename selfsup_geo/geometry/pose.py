@@ -10,7 +10,7 @@ import torch
 from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 from kornia.geometry.linalg import inverse_transformation
 
-__all__ = ["pose_vec_to_mat", "invert_pose", "stereo_transform", "transform_points_map"]
+__all__ = ["invert_pose", "pose_vec_to_mat", "stereo_transform", "transform_points_map"]
 
 
 def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:

@@ -12,7 +12,7 @@ from ._checks import check_map, check_matrix, check_same_hw
 from .camera import backproject, project
 from .pose import transform_points_map
 
-__all__ = ["project_to_source", "sample", "inverse_warp"]
+__all__ = ["inverse_warp", "project_to_source", "sample"]
 
 _MIN_Z = 1e-3  # metres; points closer than this to the source camera plane are treated as behind it
 _EDGE_TOL = 1e-3  # pixels; a point landing exactly on the border pixel must not drop out by rounding

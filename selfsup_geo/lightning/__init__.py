@@ -1,6 +1,17 @@
-"""Lightning wiring: the LightningModule that trains the three nets, and its callbacks."""
+"""Lightning wiring: the LightningModule that trains the three nets, and its callbacks and plugins."""
 
 from .callbacks import DepthProtocolCallback, NormalProtocolCallback
 from .module import SelfSupGeoModule
+from .reliability import AtomicCheckpointIO, LastCheckpoint, NonFiniteError, NonFiniteGuard
+from .visualization import VisualizationCallback
 
-__all__ = ["DepthProtocolCallback", "NormalProtocolCallback", "SelfSupGeoModule"]
+__all__ = [
+    "AtomicCheckpointIO",
+    "DepthProtocolCallback",
+    "LastCheckpoint",
+    "NonFiniteError",
+    "NonFiniteGuard",
+    "NormalProtocolCallback",
+    "SelfSupGeoModule",
+    "VisualizationCallback",
+]

@@ -8,8 +8,9 @@ overriding :meth:`predict_geometry`); see docs/extending.md.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from contextlib import nullcontext
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import lightning as L
 import torch
@@ -187,7 +188,9 @@ class SelfSupGeoModule(L.LightningModule):
     def test_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
         self._evaluate(batch, "test")
 
-    def _evaluate(self, batch: Mapping[str, torch.Tensor], prefix: str) -> None:
+    def _evaluate(self, batch: Mapping[str, torch.Tensor] | None, prefix: str) -> None:
+        if batch is None:  # every sample of the batch was a bad file, skipped (KITTI's on_bad_file="skip")
+            return
         B = batch["image"].shape[0]
         if all(k in batch for k in ("image_prev", "image_stereo")):
             out = self.compute_loss(batch, self.predict_geometry(batch))

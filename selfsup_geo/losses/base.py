@@ -3,14 +3,23 @@
 from __future__ import annotations
 
 import inspect
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import torch
 from kornia.filters import spatial_gradient
 from torch import nn
 
-__all__ = ["TermOutput", "LossTerm", "register_term", "available_terms", "masked_mean",
-           "gradient_magnitude_weight", "directional_edge_weights", "forward_differences"]
+__all__ = [
+    "LossTerm",
+    "TermOutput",
+    "available_terms",
+    "directional_edge_weights",
+    "forward_differences",
+    "gradient_magnitude_weight",
+    "masked_mean",
+    "register_term",
+]
 
 
 class TermOutput(NamedTuple):

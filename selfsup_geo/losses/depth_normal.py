@@ -8,7 +8,7 @@ from ..geometry import INV_DEPTH_EPS, pixel_rays
 from ..geometry._checks import check_map, check_matrix, check_same_hw
 from .base import LossTerm, TermOutput, gradient_magnitude_weight, pad_to_full, register_term
 
-__all__ = ["depth_normal_residuals", "depth_normal_consistency", "DepthNormalConsistency"]
+__all__ = ["DepthNormalConsistency", "depth_normal_consistency", "depth_normal_residuals"]
 
 
 def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor):

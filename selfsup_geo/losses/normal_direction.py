@@ -8,7 +8,7 @@ from ..geometry import inv_depth_to_depth, normals_from_depth
 from ..geometry._checks import check_map, check_same_hw
 from .base import LossTerm, TermOutput, register_term
 
-__all__ = ["normal_direction", "NormalDirection"]
+__all__ = ["NormalDirection", "normal_direction"]
 
 
 def _normal_direction(normals, inv_depth, K, detach_target):

@@ -9,7 +9,7 @@ from ..geometry import inv_depth_to_depth, inverse_warp
 from ..geometry._checks import check_map, check_same_hw
 from .base import LossTerm, TermOutput, masked_mean, register_term
 
-__all__ = ["photometric_error", "photometric_loss", "PhotometricLoss"]
+__all__ = ["PhotometricLoss", "photometric_error", "photometric_loss"]
 
 
 def photometric_error(target: torch.Tensor, warped: torch.Tensor, ssim_weight: float = 0.0) -> torch.Tensor:

@@ -5,10 +5,17 @@ from __future__ import annotations
 import torch
 
 from ..geometry._checks import check_map, check_same_hw
-from .base import (LossTerm, TermOutput, directional_edge_weights, forward_differences,
-                   gradient_magnitude_weight, pad_to_full, register_term)
+from .base import (
+    LossTerm,
+    TermOutput,
+    directional_edge_weights,
+    forward_differences,
+    gradient_magnitude_weight,
+    pad_to_full,
+    register_term,
+)
 
-__all__ = ["normal_smoothness", "NormalSmoothness", "inverse_depth_smoothness", "InverseDepthSmoothness"]
+__all__ = ["InverseDepthSmoothness", "NormalSmoothness", "inverse_depth_smoothness", "normal_smoothness"]
 
 
 def _normal_smoothness(normals, image):

@@ -5,13 +5,24 @@ from __future__ import annotations
 
 import torch
 
-from ..geometry import (backproject, invert_pose, inv_depth_to_depth, project_to_source, rotate_normals,
-                        sample, transform_points_map)
+from ..geometry import (
+    backproject,
+    inv_depth_to_depth,
+    invert_pose,
+    project_to_source,
+    rotate_normals,
+    sample,
+    transform_points_map,
+)
 from ..geometry._checks import check_map, check_matrix, check_same_hw
 from .base import LossTerm, TermOutput, masked_mean, register_term
 
-__all__ = ["depth_temporal_consistency", "DepthTemporalConsistency",
-           "normal_temporal_consistency", "NormalTemporalConsistency"]
+__all__ = [
+    "DepthTemporalConsistency",
+    "NormalTemporalConsistency",
+    "depth_temporal_consistency",
+    "normal_temporal_consistency",
+]
 
 _MIN_Z = 1e-3
 _FULL_SUPPORT = 1.0 - 1e-6  # a bilinear sample counts as valid only if all four neighbours are
