@@ -29,12 +29,7 @@ SYNTHETIC = ["data.height=32", "data.width=96", "data.batch_size=1", "data.num_t
              "data.num_workers=0", *QUIET]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)  # a waiting second OpenMP thread slows convolutions down on a shared machine
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _fails(cfg, error, *fragments):

@@ -5,18 +5,11 @@ import torch
 
 from selfsup_geo.checkpoint import CheckpointError, load_module
 from selfsup_geo.config import compose
-from selfsup_geo.train import train
 
 
 @pytest.fixture(scope="module")
-def trained_checkpoint(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    overrides = [f"paths.output_dir={out}", "data.height=64", "data.width=192", "data.batch_size=2",
-                 "data.num_train=4", "data.num_val=2", "data.num_test=2", "data.num_workers=0",
-                 "callbacks.progress_bar=null", "callbacks.model_summary=null", "logger=none",
-                 "trainer.max_steps=2", "trainer.val_check_interval=2", "test=false", "validate_untrained=false"]
-    train(compose(overrides))
-    return out / "checkpoints" / "last.ckpt"
+def trained_checkpoint(tiny_checkpoint):
+    return tiny_checkpoint
 
 
 def test_load_module_rebuilds_the_trained_nets(trained_checkpoint):

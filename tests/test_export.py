@@ -12,35 +12,14 @@ from selfsup_geo.checkpoint import load_module
 from selfsup_geo.config import compose
 from selfsup_geo.export import ExportError, FinestScale, NetSpec, export, export_net
 from selfsup_geo.models import DepthNet
-from selfsup_geo.train import train
 
 TOLERANCE = 1e-4
 SIZES = [(1, 64, 192), (2, 83, 250)]  # the training size, and another one with odd sides
 
 
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    overrides = [
-        f"paths.output_dir={out}",
-        "data.height=64",
-        "data.width=192",
-        "data.batch_size=2",
-        "data.num_train=4",
-        "data.num_val=2",
-        "data.num_test=2",
-        "data.num_workers=0",
-        "callbacks.progress_bar=null",
-        "callbacks.model_summary=null",
-        "callbacks.visualization=null",
-        "logger=none",
-        "trainer.max_steps=2",
-        "trainer.val_check_interval=2",
-        "test=false",
-        "validate_untrained=false",
-    ]
-    train(compose(overrides))
-    return out / "checkpoints" / "last.ckpt"
+def checkpoint(tiny_checkpoint):
+    return tiny_checkpoint
 
 
 def reference(module, net, inputs):

@@ -20,13 +20,7 @@ from selfsup_geo.lightning.reliability import NonFiniteError, NonFiniteGuard
 from selfsup_geo.losses import CompositeOutput
 from selfsup_geo.train import train
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)  # a waiting second OpenMP thread slows convolutions down on a shared machine
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 class ProbeModule(SelfSupGeoModule):

@@ -16,35 +16,14 @@ from selfsup_geo.checkpoint import CheckpointError, load_module
 from selfsup_geo.config import compose
 from selfsup_geo.data import SyntheticStreetDataset
 from selfsup_geo.predict import PredictError, load_intrinsics, point_cloud, predict
-from selfsup_geo.train import train
 from selfsup_geo.visualize import write_ply
 
 NET_HW = (64, 192)
 
 
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    overrides = [
-        f"paths.output_dir={out}",
-        f"data.height={NET_HW[0]}",
-        f"data.width={NET_HW[1]}",
-        "data.batch_size=2",
-        "data.num_train=4",
-        "data.num_val=2",
-        "data.num_test=2",
-        "data.num_workers=0",
-        "callbacks.progress_bar=null",
-        "callbacks.model_summary=null",
-        "callbacks.visualization=null",
-        "logger=none",
-        "trainer.max_steps=2",
-        "trainer.val_check_interval=2",
-        "test=false",
-        "validate_untrained=false",
-    ]
-    train(compose(overrides))
-    return out / "checkpoints" / "last.ckpt"
+def checkpoint(tiny_checkpoint):
+    return tiny_checkpoint
 
 
 def street_images(n, height, width):

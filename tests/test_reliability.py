@@ -24,15 +24,7 @@ from selfsup_geo.lightning.reliability import (
 )
 from selfsup_geo.train import train
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: on a shared 2-core machine a second OpenMP thread that waits for a busy core makes
-    convolutions many times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 # ---- the data order, through Lightning's own fit loop, with a model that only records its batches ------------

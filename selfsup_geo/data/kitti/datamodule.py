@@ -4,11 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import lightning as L
-import numpy as np
-import torch
-from torch.utils.data import DataLoader
-
+from ..loading import SplitDataModule
 from .raw import KittiRawDataset, collate_skip_bad
 
 
@@ -17,7 +13,7 @@ def _split_path(split_dir: Path, split: str | Path) -> Path:
     return split if split.is_absolute() else split_dir / split
 
 
-class KittiDataModule(L.LightningDataModule):
+class KittiDataModule(SplitDataModule):
     """KITTI raw splits in monodepth2's format (docs/kitti.md).
 
     Args:
@@ -34,6 +30,8 @@ class KittiDataModule(L.LightningDataModule):
     Training samples have both stereo pairs; validation samples too, plus ``depth_gt`` (so the module's losses and
     depth metrics run on them); test samples only ``image``, ``K``, ``T_stereo`` and ``depth_gt``.
     """
+
+    collate_fn = staticmethod(collate_skip_bad)
 
     def __init__(
         self,
@@ -56,12 +54,7 @@ class KittiDataModule(L.LightningDataModule):
         self.save_hyperparameters()
         root = Path(root)
         split_dir = root / "splits" if split_dir is None else Path(split_dir)
-        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size <= 0:
-            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
-        if isinstance(num_workers, bool) or not isinstance(num_workers, (int, np.integer)) or num_workers < 0:
-            raise ValueError(f"num_workers must be a non-negative integer, got {num_workers!r}")
-        self.batch_size, self.num_workers, self.seed = int(batch_size), int(num_workers), int(seed)
-        self.pin_memory = torch.cuda.is_available() if pin_memory is None else bool(pin_memory)
+        self._init_loading(batch_size, num_workers, seed, pin_memory)
         common = {"height": height, "width": width, "on_bad_file": on_bad_file}
         # Built eagerly (nothing is decoded until indexed) so a bad root, split or calibration fails here.
         self.train_set = KittiRawDataset(root, _split_path(split_dir, train_split), augment=augment, flip=flip,
@@ -72,28 +65,3 @@ class KittiDataModule(L.LightningDataModule):
             KittiRawDataset(root, _split_path(split_dir, test_split), with_stereo=False, with_prev=False,
                             load_depth_gt=True, **common)
         )  # fmt: skip
-
-    def _loader(self, dataset: KittiRawDataset, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            dataset,
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            generator=torch.Generator().manual_seed(self.seed) if shuffle else None,
-            num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-            pin_memory=self.pin_memory,
-            drop_last=shuffle and len(dataset) >= self.batch_size,
-            collate_fn=collate_skip_bad,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_set, shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_set, shuffle=False)
-
-    def predict_dataloader(self) -> DataLoader:
-        return self._loader(self.test_set, shuffle=False)

@@ -8,12 +8,12 @@ process, with any number of workers, in any order.
 
 from __future__ import annotations
 
-import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
+from ..loading import SplitDataModule
 from .camera import BASELINE, kitti_intrinsics
 from .world import SyntheticWorld
 
@@ -166,7 +166,7 @@ def _tensor(a: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(a, np.float32))
 
 
-class SyntheticDataModule(L.LightningDataModule):
+class SyntheticDataModule(SplitDataModule):
     """Train / val / test splits of the synthetic street world (the default ``data`` of training).
 
     The training split is shuffled with a generator seeded by ``seed`` and augmented if ``augment``; validation and
@@ -196,11 +196,7 @@ class SyntheticDataModule(L.LightningDataModule):
         self.save_hyperparameters()
         for name, n in (("num_train", num_train), ("num_val", num_val), ("num_test", num_test)):
             _positive_int(name, n)
-        self.batch_size = _positive_int("batch_size", batch_size)
-        if isinstance(num_workers, bool) or not isinstance(num_workers, (int, np.integer)) or num_workers < 0:
-            raise ValueError(f"num_workers must be a non-negative integer, got {num_workers!r}")
-        self.num_workers = int(num_workers)
-        self.pin_memory = torch.cuda.is_available() if pin_memory is None else bool(pin_memory)
+        self._init_loading(batch_size, num_workers, seed, pin_memory)
         common = {
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
@@ -210,28 +206,3 @@ class SyntheticDataModule(L.LightningDataModule):
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, **common)
         self.val_set = SyntheticStreetDataset("val", num_val, **common)
         self.test_set = SyntheticStreetDataset("test", num_test, **common)
-
-    def _loader(self, dataset: SyntheticStreetDataset, shuffle: bool) -> DataLoader:
-        generator = torch.Generator().manual_seed(dataset.seed) if shuffle else None
-        return DataLoader(
-            dataset,
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            generator=generator,
-            num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-            pin_memory=self.pin_memory,
-            drop_last=shuffle and len(dataset) >= self.batch_size,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_set, shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_set, shuffle=False)
-
-    def predict_dataloader(self) -> DataLoader:
-        return self._loader(self.test_set, shuffle=False)
