@@ -1,12 +1,21 @@
-"""Where a training step's time goes: waiting for data, forward, loss, backward + optimiser step.
+"""Where a training step's time goes: data, forward, loss, backward + optimiser step.
 
     python benchmarks/bench_step.py [--steps 15] [--warmup 3] [--sizes 128x416 160x608] [hydra overrides ...]
 
-For each input size it runs the trainer's composed config (default: synthetic data with 2 workers, small nets,
-loss=full with its 4-level pyramid) in a plain loop and prints the median seconds of each phase, samples/s and
-the process's peak resident memory. Interleaved with those steps, on the same batches, it times the baseline:
-the nets' forward + backward alone (a trivial loss, the mean of their outputs) with the same optimiser, so
-``step / nets-only`` says what the loss toolkit costs on top of the nets, in the same run.
+For each input size it builds the trainer's composed config (default: synthetic data with 2 workers, small nets,
+loss=full with its 4-level pyramid) and first draws all the batches from the data loader, timing each: that is
+the data cost, measured alone. The compute is then timed on those batches in a plain loop, with nothing else
+running: the data workers of a live run render while the step computes, and on a 2-core machine they would
+take CPU from whichever phase they overlap (an earlier version of this script measured that way, and charged
+the renderer's CPU time to the full step but not to its baseline). Interleaved with the steps, on the same
+batches, it times two baselines:
+
+- nets only: the nets' forward + backward alone (a trivial loss, the mean of their outputs) with the same
+  optimiser, so ``step / nets-only`` says what the loss toolkit costs on top of the nets;
+- loss alone: the loss's forward + backward on the step's predictions, detached (so no gradient goes on into
+  the nets), which is the loss and its warps' own share of a step.
+
+It prints medians, samples/s and the process's peak resident memory.
 """
 
 from __future__ import annotations
@@ -26,6 +35,12 @@ def nets_only_loss(predictions) -> torch.Tensor:
     return sum(x.mean() for v in predictions.values() for x in (v if isinstance(v, list) else [v]))
 
 
+def detached(predictions):
+    """The predictions as new leaves that require grad: the loss's backward stops at them."""
+    return {k: [x.detach().requires_grad_() for x in v] if isinstance(v, list) else v.detach().requires_grad_()
+            for k, v in predictions.items()}
+
+
 def bench_size(height: int, width: int, steps: int, warmup: int, overrides: list[str]) -> dict[str, float]:
     cfg = compose(["paths.output_dir=/tmp/bench_step", f"data.height={height}", f"data.width={width}", *overrides])
     datamodule = instantiate(cfg.data)
@@ -33,11 +48,14 @@ def bench_size(height: int, width: int, steps: int, warmup: int, overrides: list
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
     optimizer = model.configure_optimizers()
     optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
-    batches = iter(datamodule.train_dataloader())
-    phases: dict[str, list[float]] = {"data": [], "forward": [], "loss": [], "backward": [], "nets_only": []}
-    for i in range(warmup + steps):
+    loader, batches, data_times = iter(datamodule.train_dataloader()), [], []
+    for _ in range(warmup + steps):
         t0 = time.perf_counter()
-        batch = next(batches)
+        batches.append(next(loader))
+        data_times.append(time.perf_counter() - t0)
+    del loader  # stops the workers: nothing else runs while the compute is timed
+    phases: dict[str, list[float]] = {"forward": [], "loss": [], "backward": [], "nets_only": [], "loss_alone": []}
+    for i, batch in enumerate(batches):
         t1 = time.perf_counter()
         predictions = model.predict_geometry(batch)
         t2 = time.perf_counter()
@@ -51,10 +69,16 @@ def bench_size(height: int, width: int, steps: int, warmup: int, overrides: list
         nets_only_loss(model.predict_geometry(batch)).backward()
         optimizer.step()
         t5 = time.perf_counter()
+        with torch.no_grad():
+            leaves = detached(model.predict_geometry(batch))
+        t6 = time.perf_counter()
+        model.compute_loss(batch, leaves).total.backward()
+        t7 = time.perf_counter()
         if i >= warmup:
-            for name, dt in zip(phases, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+            for name, dt in zip(phases, (t2 - t1, t3 - t2, t4 - t3, t5 - t4, t7 - t6)):
                 phases[name].append(dt)
     result = {k: statistics.median(v) for k, v in phases.items()}
+    result["data"] = statistics.median(data_times[warmup:])
     result["batch_size"] = cfg.data.batch_size
     result["workers"] = cfg.data.num_workers
     return result
@@ -72,15 +96,18 @@ def main() -> None:
     for size in args.sizes:
         height, width = (int(x) for x in size.split("x"))
         r = bench_size(height, width, args.steps, args.warmup, args.overrides)
-        step = r["data"] + r["forward"] + r["loss"] + r["backward"]
+        step = r["forward"] + r["loss"] + r["backward"]
         peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(f"\n{height}x{width}, batch {r['batch_size']}, {r['workers']} data workers "
               f"(peak RSS of the process so far: {peak_mib:.0f} MiB)")
-        for name in ("data", "forward", "loss", "backward"):
-            print(f"  {name:9s} {r[name]:7.3f} s  ({r[name] / step:5.1%})")
-        print(f"  step      {step:7.3f} s  ({r['batch_size'] / step:.2f} samples/s)")
+        print(f"  data      {r['data']:7.3f} s  per batch from the loader, measured alone")
+        for name in ("forward", "loss", "backward"):
+            print(f"  {name:9s} {r[name]:7.3f} s  ({r[name] / step:5.1%} of the step)")
+        print(f"  step      {step:7.3f} s  ({r['batch_size'] / step:.2f} samples/s, compute only)")
         print(f"  nets only {r['nets_only']:7.3f} s  (forward + backward + Adam, trivial loss)")
-        print(f"  step / nets-only = {step / r['nets_only']:.2f}; loss share of the step = {r['loss'] / step:.1%}")
+        print(f"  loss alone {r['loss_alone']:6.3f} s  (loss forward + backward on detached predictions)")
+        print(f"  step / nets-only = {step / r['nets_only']:.2f}; (step - nets-only) / step = "
+              f"{1 - r['nets_only'] / step:.1%}; loss alone / step = {r['loss_alone'] / step:.1%}")
 
 
 if __name__ == "__main__":

@@ -11,10 +11,12 @@ from kornia.geometry.camera.perspective import project_points
 from kornia.geometry.depth import depth_to_3d_v2
 
 from ._checks import check_map, check_matrix
+from .memo import memoized
 
 __all__ = ["backproject", "crop_intrinsics", "pixel_rays", "project", "resize_intrinsics", "scale_intrinsics"]
 
 
+@memoized
 def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Rays ``X~(p) = K^-1 p`` of every pixel, with z = 1.
 
@@ -29,6 +31,7 @@ def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:
     return depth_to_3d_v2(ones, K).permute(0, 3, 1, 2)
 
 
+@memoized
 def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """Camera-frame 3D point of every pixel: ``X(p) = D(p) K^-1 p``.
 
@@ -47,7 +50,9 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     check_map("depth", depth, 1)
     check_matrix("K", K, 3, batch=depth.shape[0])
     K = K.expand(depth.shape[0], 3, 3)
-    return depth_to_3d_v2(depth[:, 0], K).permute(0, 3, 1, 2)
+    # kornia gives (B, H, W, 3); an NCHW-contiguous copy makes the per-component maths downstream (normals,
+    # transforms) run on unit-stride maps, which is faster on the CPU than on a channels-last view.
+    return depth_to_3d_v2(depth[:, 0], K).permute(0, 3, 1, 2).contiguous()
 
 
 def project(points: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -30,12 +30,28 @@ def orient_to_camera(normals: torch.Tensor, points: torch.Tensor) -> torch.Tenso
     return torch.where(facing_away, -normals, normals)
 
 
+def _cross(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+    """``a x b`` of vectors given as their three component maps (B, H, W)."""
+    ax, ay, az = a
+    bx, by, bz = b
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+def _inv_norm(x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, eps: float) -> torch.Tensor:
+    """``1 / max(|(x, y, z)|, eps)`` of component maps, as :func:`unit_vectors` scales."""
+    return (x * x + y * y + z * z).clamp_min(eps * eps).rsqrt()
+
+
 def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
     """Normals of a depth map by the mean cross product (Jia et al.; used by Yang et al. and this paper's L_N).
 
     Back-project every pixel, take the four pairs of neighbour differences around it (right-down, down-left,
     left-up, up-right), normalise each cross product, sum them, normalise, and turn the result to face the
-    camera. Borders replicate their neighbours, so the missing pairs there contribute nothing.
+    camera (``<N, X> <= 0``). Borders replicate their neighbours, so the missing pairs there contribute nothing.
+
+    The vectors are handled as separate (B, H, W) component maps: torch's ``linalg.cross`` and vector norms over
+    the channel dimension of an NCHW map are several times slower on the CPU than these products of components
+    (benchmarks/bench_loss.py); the values are the same.
 
     Args:
         depth: (B, 1, H, W) z-depth.
@@ -55,15 +71,19 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
     points = backproject(depth, K)
     padded = F.pad(points, (1, 1, 1, 1), mode="replicate")
     centre = padded[:, :, 1:-1, 1:-1]
-    right = padded[:, :, 1:-1, 2:] - centre
-    down = padded[:, :, 2:, 1:-1] - centre
-    left = padded[:, :, 1:-1, :-2] - centre
-    up = padded[:, :, :-2, 1:-1] - centre
-    total = torch.zeros_like(points)
+    right = (padded[:, :, 1:-1, 2:] - centre).unbind(1)
+    down = (padded[:, :, 2:, 1:-1] - centre).unbind(1)
+    left = (padded[:, :, 1:-1, :-2] - centre).unbind(1)
+    up = (padded[:, :, :-2, 1:-1] - centre).unbind(1)
+    sx = sy = sz = 0.0
     for a, b in ((right, down), (down, left), (left, up), (up, right)):
-        total = total + unit_vectors(torch.linalg.cross(a, b, dim=1), eps)
-    normals = unit_vectors(total, eps)
-    return orient_to_camera(normals, points)
+        nx, ny, nz = _cross(a, b)
+        inv = _inv_norm(nx, ny, nz, eps)
+        sx, sy, sz = sx + nx * inv, sy + ny * inv, sz + nz * inv
+    X, Y, Z = points.unbind(1)
+    scale = _inv_norm(sx, sy, sz, eps)
+    scale = torch.where(sx * X + sy * Y + sz * Z > 0, -scale, scale)  # face the camera
+    return torch.stack([sx * scale, sy * scale, sz * scale], 1)
 
 
 def rotate_normals(normals: torch.Tensor, R: torch.Tensor) -> torch.Tensor:

@@ -10,6 +10,8 @@ import torch
 from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 from kornia.geometry.linalg import inverse_transformation
 
+from .memo import memoized
+
 __all__ = ["invert_pose", "pose_vec_to_mat", "stereo_transform", "transform_points_map"]
 
 
@@ -37,6 +39,7 @@ def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom], dim=1)
 
 
+@memoized
 def invert_pose(T: torch.Tensor) -> torch.Tensor:
     """Invert rigid transforms: (B, 4, 4) ``T_a_to_b`` -> ``T_b_to_a`` (uses R^T, not a general inverse)."""
     return inverse_transformation(T)

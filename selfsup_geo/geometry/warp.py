@@ -10,6 +10,7 @@ import torch.nn.functional as F
 
 from ._checks import check_map, check_matrix, check_same_hw
 from .camera import backproject, project
+from .memo import memoized
 from .pose import transform_points_map
 
 __all__ = ["inverse_warp", "project_to_source", "sample"]
@@ -18,6 +19,7 @@ _MIN_Z = 1e-3  # metres; points closer than this to the source camera plane are 
 _EDGE_TOL = 1e-3  # pixels; a point landing exactly on the border pixel must not drop out by rounding
 
 
+@memoized
 def project_to_source(depth: torch.Tensor, T_tgt_to_src: torch.Tensor, K: torch.Tensor):
     """Where each target pixel lands in the source view.
 

@@ -19,6 +19,7 @@ from torch import nn
 
 from ..eval import compute_depth_metrics, compute_normal_metrics
 from ..geometry import inv_depth_to_depth, normals_from_depth, resize_intrinsics
+from ..geometry.memo import shared_geometry
 from ..losses import CompositeLoss, CompositeOutput
 
 __all__ = ["SelfSupGeoModule"]
@@ -141,11 +142,13 @@ class SelfSupGeoModule(L.LightningModule):
         n_scales = len(predictions["inv_depth"])
         totals, weighted, raw, maps = [], {}, {}, {}
         autocast_off = torch.autocast(self.device.type, enabled=False) if self.loss_in_float32 else nullcontext()
+        level = batch
         for s in range(n_scales):
-            inputs = _batch_at(batch, predictions["inv_depth"][s].shape[-2:])
+            level = _batch_at(level, predictions["inv_depth"][s].shape[-2:], full=batch)
+            inputs = dict(level)
             for k, v in predictions.items():
                 inputs[k] = v[s] if isinstance(v, list) else v
-            with autocast_off:
+            with autocast_off, shared_geometry():  # the prior of a subclass shares the loss terms' geometry
                 if self.loss_in_float32:
                     inputs = {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v
                               for k, v in inputs.items()}
@@ -252,17 +255,32 @@ def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
     return max(pred, key=lambda x: x.shape[-1]) if isinstance(pred, (list, tuple)) else pred
 
 
-def _batch_at(batch: Mapping[str, torch.Tensor], size) -> dict[str, torch.Tensor]:
-    """The batch with its images area-downsampled to ``size`` and ``K`` to match (other keys as they are)."""
+def _batch_at(batch: Mapping[str, torch.Tensor], size, full: Mapping[str, torch.Tensor] | None = None
+              ) -> dict[str, torch.Tensor]:
+    """The batch with its images area-downsampled to ``size`` and ``K`` to match (other keys as they are).
+
+    ``batch`` may itself be a downsampled level of ``full``: it is the source when ``size`` divides its size
+    exactly (area resampling composes then, and each level costs a quarter of the one before), else ``full`` is.
+    """
     H, W = batch["image"].shape[-2:]
     if tuple(size) == (H, W):
         return dict(batch)
+    if full is not None and (H % size[0] or W % size[1]):
+        batch, (H, W) = full, full["image"].shape[-2:]
     out = dict(batch)
     for key in _IMAGE_KEYS:
         if key in batch:
-            out[key] = F.interpolate(batch[key], size=tuple(size), mode="area")
+            out[key] = _area_resize(batch[key], size)
     out["K"] = resize_intrinsics(batch["K"], (H, W), tuple(size))
     return out
+
+
+def _area_resize(x: torch.Tensor, size) -> torch.Tensor:
+    """``F.interpolate(x, size, mode="area")``; as an average pooling where the factors are integers (faster)."""
+    H, W = x.shape[-2:]
+    if H % size[0] == 0 and W % size[1] == 0:
+        return F.avg_pool2d(x, (H // size[0], W // size[1]))
+    return F.interpolate(x, size=tuple(size), mode="area")
 
 
 def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.Tensor]:
@@ -277,7 +295,7 @@ def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.T
         level_size = _level_size(size, s)
         x = by_size.get(level_size)
         if x is None:
-            x = F.interpolate(finest, size=level_size, mode="area")
+            x = _area_resize(finest, level_size)
             if renormalise:
                 x = x * x.pow(2).sum(1, keepdim=True).clamp_min(1e-12).rsqrt()
         out.append(x)

@@ -7,8 +7,11 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
-from kornia.filters import spatial_gradient
+import torch.nn.functional as F
+from kornia.filters import get_spatial_gradient_kernel2d
 from torch import nn
+
+from ..geometry.memo import memoized
 
 __all__ = [
     "LossTerm",
@@ -17,6 +20,7 @@ __all__ = [
     "directional_edge_weights",
     "forward_differences",
     "gradient_magnitude_weight",
+    "image_gradients",
     "masked_mean",
     "register_term",
 ]
@@ -81,11 +85,33 @@ def forward_differences(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return x[..., :, 1:] - x[..., :, :-1], x[..., 1:, :] - x[..., :-1, :]
 
 
+def image_gradients(image: torch.Tensor) -> torch.Tensor:
+    """Normalised Sobel gradients (d/dx, d/dy) of every channel, replicate borders: kornia's
+    ``spatial_gradient(image, "sobel", order=1, normalized=True)``, exactly.
+
+    Kornia's kernel applied as one depthwise convolution over the colour channels: kornia convolves each channel
+    as a separate one-channel image, which oneDNN runs 6-9x slower on the CPU (benchmarks/bench_loss.py).
+
+    Args:
+        image: (B, C, H, W).
+
+    Returns:
+        (B, C, 2, H, W).
+    """
+    B, C, H, W = image.shape
+    kernel = get_spatial_gradient_kernel2d("sobel", 1, device=image.device, dtype=image.dtype)  # (2, 3, 3)
+    kernel = kernel / kernel.abs().sum((-2, -1), keepdim=True)
+    weight = kernel.repeat(C, 1, 1).unsqueeze(1)  # (2C, 1, 3, 3): d/dx, d/dy of channel 0, then of channel 1, ...
+    padded = F.pad(image, (1, 1, 1, 1), mode="replicate")
+    return F.conv2d(padded, weight, groups=C).view(B, C, 2, H, W)
+
+
+@memoized
 def gradient_magnitude_weight(image: torch.Tensor, alpha: float = 1.0, beta: float = 1.0) -> torch.Tensor:
     """Edge weight ``G(p) = exp(-alpha |grad I(p)|_2^beta)`` of L_DN (paper, Sec. "Depth-Normal Consistency").
 
-    The gradient is kornia's normalised Sobel per colour channel; its magnitude is averaged over channels.
-    The image is data, so no gradient flows into it (and sqrt(0) is never differentiated).
+    The gradient is kornia's normalised Sobel per colour channel (:func:`image_gradients`); its magnitude is
+    averaged over channels. The image is data, so no gradient flows into it (and sqrt(0) is never differentiated).
 
     Args:
         image: (B, C, H, W) image in [0, 1].
@@ -93,11 +119,11 @@ def gradient_magnitude_weight(image: torch.Tensor, alpha: float = 1.0, beta: flo
     Returns:
         (B, 1, H, W) weights in (0, 1].
     """
-    grad = spatial_gradient(image.detach(), mode="sobel", order=1, normalized=True)  # (B, C, 2, H, W)
-    magnitude = grad.pow(2).sum(2).sqrt().mean(1, keepdim=True)
+    magnitude = image_gradients(image.detach()).pow(2).sum(2).sqrt().mean(1, keepdim=True)
     return torch.exp(-alpha * magnitude.pow(beta))
 
 
+@memoized
 def directional_edge_weights(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``exp(-|d_x I|)`` and ``exp(-|d_y I|)`` from forward differences, averaged over colour channels.
 

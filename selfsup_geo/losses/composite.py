@@ -16,6 +16,7 @@ from hydra.utils import get_class
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import nn
 
+from ..geometry.memo import shared_geometry
 from .base import LossTerm, TermOutput, available_terms
 
 __all__ = ["CompositeLoss", "CompositeOutput", "LossConfigError"]
@@ -160,7 +161,16 @@ class CompositeLoss(nn.Module):
         return names
 
     def forward(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:
-        """Evaluate every term on ``inputs`` and add them up with their weights."""
+        """Evaluate every term on ``inputs`` and add them up with their weights.
+
+        The terms run in one :func:`~selfsup_geo.geometry.memo.shared_geometry` scope: geometry that several of
+        them derive from the same inputs (depth, back-projected points, the warp to the previous frame, edge
+        weights) is computed once.
+        """
+        with shared_geometry():
+            return self._evaluate(inputs)
+
+    def _evaluate(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:
         weighted_terms, raw, maps = {}, {}, {}
         for name, term in self.terms.items():
             required, optional = self._inputs[name]
