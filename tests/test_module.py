@@ -84,3 +84,25 @@ def test_forward_gives_metric_depth():
         out = model(torch.rand(1, 3, 64, 96))
     assert torch.allclose(out["depth"], inv_depth_to_depth(out["inv_depth"]))
     assert out["normals"].shape == (1, 3, 64, 96)
+
+
+def test_validation_reuses_the_training_predictions_for_the_metrics():
+    s = {k: v.float() for k, v in plane_sequence(64, 96).items()}
+    batch = {k: s[k] for k in ("image", "image_stereo", "image_prev", "K", "T_stereo")}
+    batch["depth_gt"] = inv_depth_to_depth(s["inv_depth"])
+    batch["normals_gt"] = s["normals"]
+    model = _module({"photometric": {"weight": 1.0}, "depth_normal": {"weight": 1.0},
+                     "normal_direction": {"weight": 1.0}}, loss_scales=2).eval()
+    with torch.no_grad():
+        predictions = model.predict_geometry(batch)
+        reused = model.geometry_metrics(batch, predictions)
+        direct = model.geometry_metrics(batch)
+    assert set(reused) == set(direct) and "normals_net_mean" in reused and "abs_rel" in reused
+    for key in direct:
+        assert reused[key] == pytest.approx(direct[key], rel=1e-4, abs=1e-4), key
+    calls = []
+    model.depth_net.register_forward_hook(lambda *args: calls.append(1))
+    model.log_dict = lambda *args, **kwargs: None  # no trainer attached
+    with torch.no_grad():
+        model._evaluate(batch, "val")
+    assert len(calls) == 1  # one DepthNet pass for both the loss and the metrics

@@ -195,19 +195,27 @@ class SelfSupGeoModule(L.LightningModule):
         if batch is None:  # every sample of the batch was a bad file, skipped (KITTI's on_bad_file="skip")
             return
         B = batch["image"].shape[0]
+        predictions = None
         if all(k in batch for k in ("image_prev", "image_stereo")):
-            out = self.compute_loss(batch, self.predict_geometry(batch))
+            predictions = self.predict_geometry(batch)
+            out = self.compute_loss(batch, predictions)
             self.log_dict(out.log_dict(prefix), on_epoch=True, batch_size=B, sync_dist=True)
         if "depth_gt" in batch:
-            metrics = {f"{prefix}/{k}": v for k, v in self.geometry_metrics(batch).items()}
+            metrics = {f"{prefix}/{k}": v for k, v in self.geometry_metrics(batch, predictions).items()}
             self.log_dict(metrics, on_epoch=True, batch_size=B, sync_dist=True)
 
-    def geometry_metrics(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+    def geometry_metrics(self, batch: Mapping[str, torch.Tensor],
+                         predictions: Mapping[str, Any] | None = None) -> dict[str, float]:
         """Depth metrics (metric scale, no median scaling: stereo fixes the scale) and normal angular errors
         of NormalNet (``normals_net_*``) and of normals computed from the predicted depth
         (``normals_from_depth_*``), per image and averaged over the batch.
+
+        Args:
+            batch: with ``image`` and ``depth_gt`` (``normals_gt`` for the normal errors).
+            predictions: :meth:`predict_geometry` of this batch, when the caller has it: its finest level is what
+                ``self(image)`` would give, so the nets do not run a second time.
         """
-        pred = self(batch["image"])
+        pred = self._full_resolution(batch["image"], predictions)
         depth = pred["depth"].float().clamp(self.min_depth, self.max_depth)
         gt = batch["depth_gt"].float()
         valid = (gt > self.min_depth) & (gt < self.max_depth)
@@ -227,6 +235,22 @@ class SelfSupGeoModule(L.LightningModule):
                         per_image[b].update({f"{name}_{k}": v for k, v in m.items()})
         keys = sorted({k for d in per_image for k in d})
         return {k: sum(d[k] for d in per_image if k in d) / max(1, sum(k in d for d in per_image)) for k in keys}
+
+    def _full_resolution(self, image: torch.Tensor, predictions: Mapping[str, Any] | None) -> dict[str, torch.Tensor]:
+        """``self(image)``, taken from ``predictions`` where they hold it at the image's size."""
+        def finest(key):
+            levels = (predictions or {}).get(key)
+            ok = isinstance(levels, (list, tuple)) and levels and levels[0].shape[-2:] == image.shape[-2:]
+            return levels[0] if ok else None
+
+        inv, normals = finest("inv_depth"), finest("normals")
+        needs_normals = self.normal_net is not None and self.uses_normals
+        if inv is None or (needs_normals and normals is None):
+            return self(image)
+        out = {"inv_depth": inv, "depth": inv_depth_to_depth(inv)}
+        if needs_normals:
+            out["normals"] = normals
+        return out
 
     # ---- optimisation ----------------------------------------------------------------------------------------
 
