@@ -234,3 +234,17 @@ def test_export_gt_round_trips_through_np_load(info, tmp_path, capsys):
     assert export_main(["--root", str(info.root), "--split", str(split), "--out", str(out), "--no-progress"]) == 0
     assert export_main(["--root", str(tmp_path / "none"), "--split", str(split), "--out", str(out)]) == 2
     assert "none: KITTI raw-data root not found" in capsys.readouterr().err
+
+
+def test_resize_image_averages_when_shrinking_and_interpolates_when_growing():
+    import numpy as np
+
+    from selfsup_geo.data.kitti.io import resize_image
+
+    checker = (np.indices((8, 12)).sum(0) % 2).astype(np.float32)[..., None].repeat(3, 2)
+    small = resize_image(checker, (4, 6))
+    assert small.shape == (4, 6, 3) and np.allclose(small, 0.5)  # INTER_AREA: the mean of each 2x2 block
+    ramp = np.arange(6, dtype=np.float32)[None, :, None].repeat(4, 0).repeat(3, 2)
+    big = resize_image(ramp, (8, 12))
+    assert np.allclose(big[:, 1:-1, 0], (np.arange(1, 11) + 0.5) / 2 - 0.5)  # INTER_LINEAR, half-pixel centres
+    assert resize_image(checker, (8, 12)) is checker

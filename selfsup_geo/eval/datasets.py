@@ -12,11 +12,11 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..data.kitti.io import resize_image
 from ..geometry import resize_intrinsics
 from .depth_protocol import crop_mask
 from .normal_protocol import normal_ground_truth, select_normal_eval_images, stereo2015_calibration
@@ -28,12 +28,8 @@ log = logging.getLogger(__name__)
 
 def network_input(rgb: np.ndarray, size: tuple[int, int]) -> torch.Tensor:
     """(H, W, 3) image in [0, 1] -> (1, 3, h, w) float32 tensor at the network size, resized as KittiRawDataset
-    resizes training images (cv2 INTER_AREA when shrinking, INTER_LINEAR otherwise), so test and training inputs
-    look alike."""
-    h, w = size
-    if rgb.shape[:2] != (h, w):
-        shrink = h <= rgb.shape[0] and w <= rgb.shape[1]
-        rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    resizes training images (:func:`~selfsup_geo.data.kitti.io.resize_image`)."""
+    rgb = resize_image(rgb, size)
     return torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1), np.float32))[None]
 
 

@@ -40,6 +40,17 @@ def _check_complete(path: Path, data: bytes, what: str) -> None:
         raise KittiFormatError(f"{path}: {what} is truncated (the JPEG has no end-of-image marker)")
 
 
+def resize_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(H, W, C) image resized to the network's ``size`` = (h, w): cv2 INTER_AREA when shrinking (no aliasing),
+    INTER_LINEAR otherwise; returned as is when it already has that size. Training (KittiRawDataset) and
+    evaluation inputs are both resized by this, so that they look alike."""
+    h, w = size
+    if image.shape[:2] == (h, w):
+        return image
+    shrink = h <= image.shape[0] and w <= image.shape[1]
+    return cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """An image as (H, W, 3) float32 RGB in [0, 1] (grey images are repeated over the three channels).
 

@@ -21,7 +21,6 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset, default_collate
@@ -30,7 +29,7 @@ from ...geometry import resize_intrinsics, stereo_transform
 from .calib import KittiCalibration, load_raw_calibration
 from .depth import generate_depth_map
 from .errors import KittiFormatError, location
-from .io import SplitEntry, raw_image_path, read_image, read_split_lines, velodyne_path
+from .io import SplitEntry, raw_image_path, read_image, read_split_lines, resize_image, velodyne_path
 
 log = logging.getLogger(__name__)
 
@@ -177,9 +176,7 @@ class KittiRawDataset(Dataset):
                 f"{path}: image is {h}x{w} (HxW), expected {H}x{W} from S_rect_02 of {calib.source} (every image "
                 "of a date has the rectified size of its calibration)"
             )
-        H, W = self.height, self.width
-        interpolation = cv2.INTER_AREA if (H <= image.shape[0] and W <= image.shape[1]) else cv2.INTER_LINEAR
-        return cv2.resize(image, (W, H), interpolation=interpolation) if image.shape[:2] != (H, W) else image
+        return resize_image(image, (self.height, self.width))
 
 
 def _downsample_sparse(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
