@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from .lightning.reliability import (
     NonFiniteError,
     NonFiniteGuard,
     RNGStateCheckpoint,
+    SweepSummary,
     record_failure,
     resume_training_data_exactly,
 )
@@ -290,3 +292,5 @@ def _kind(err: BaseException) -> str:
 
 if __name__ == "__main__":
     main()
+    if SweepSummary.failed_jobs:  # every job ran; the sweep as a whole failed (sweep_summary.yaml says which)
+        sys.exit(1)

@@ -36,7 +36,7 @@ def _train_cli(args, cwd, timeout=600):
 def test_one_failing_job_does_not_stop_the_sweep(tmp_path):
     out = _train_cli(["-m", "loss.terms.photometric.weight=1.0,-1.0,2.0", "debug=fast_dev_run",
                       f"hydra.sweep.dir={tmp_path}", *TINY], cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.returncode == 1, out.stderr[-3000:]  # after every job ran: the sweep as a whole failed
     jobs = sorted(p for p in tmp_path.iterdir() if (p / ".hydra").is_dir())
     assert len(jobs) == 3
     bad = [j for j in jobs if "weight=-1.0" in j.name]

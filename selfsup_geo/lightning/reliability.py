@@ -478,6 +478,9 @@ class SweepSummary(HydraCallback):
     ``optimized_metric``, from its metrics.yaml, or ``failed: <message>``) and log the failed jobs, so that a sweep
     that finished with failures says so. Reads the job directories, so it works with any launcher."""
 
+    #: failed jobs of the last multirun of this process; ``python -m selfsup_geo.train`` exits 1 when there were any
+    failed_jobs: int = 0
+
     def on_multirun_end(self, config, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         metric = config.get("optimized_metric")
@@ -492,6 +495,7 @@ class SweepSummary(HydraCallback):
                 summary[job.name] = "no result (killed?)"
         (sweep_dir / "sweep_summary.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(summary)))
         failed = {k: v for k, v in summary.items() if isinstance(v, str)}
+        SweepSummary.failed_jobs = len(failed)
         if failed:
             log.error("%d of %d jobs of the sweep failed (tracebacks in <job dir>/%s):\n  %s", len(failed),
                       len(summary), FAILED_FILE, "\n  ".join(f"{k}: {v}" for k, v in failed.items()))
