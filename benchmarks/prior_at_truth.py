@@ -1,6 +1,7 @@
 """How hard does each loss pull away from the truth? Every term evaluated at the synthetic world's exact geometry.
 
-    python benchmarks/prior_at_truth.py [--batches 4] [--size 128x416]
+    python benchmarks/prior_at_truth.py [--batches 4] [--size 128x416] [--losses baseline stereo_normal full]
+    python benchmarks/prior_at_truth.py --ckpt RUN/checkpoints/last.ckpt ...   # at trained predictions instead
 
 The predictions are set to the ground truth of validation batches (inverse depth 1/D, normals, pose; sky, which
 has no ground truth, at inverse depth 0 and normal (0, 0, -1)), and each loss config's terms are evaluated on the
@@ -16,10 +17,12 @@ from __future__ import annotations
 
 import argparse
 from collections import defaultdict
+from pathlib import Path
 
 import torch
 from hydra.utils import instantiate
 
+from selfsup_geo.checkpoint import load_module
 from selfsup_geo.config import compose
 
 
@@ -45,6 +48,18 @@ def truth_predictions(batch: dict[str, torch.Tensor], levels: int) -> dict[str, 
     return out
 
 
+def checkpoint_predictions(module, batch: dict[str, torch.Tensor]) -> dict[str, list[torch.Tensor] | torch.Tensor]:
+    """A trained module's predictions, detached, with the finest inverse depth as the leaf of its pyramid."""
+    from selfsup_geo.lightning.module import _pyramid
+
+    with torch.no_grad():
+        predictions = module.predict_geometry(batch)
+    out = {k: [x.detach() for x in v] if isinstance(v, list) else v.detach() for k, v in predictions.items()}
+    inv_depth = out["inv_depth"][0].clone().requires_grad_(True)
+    out["inv_depth"] = _pyramid(inv_depth, batch["image"].shape[-2:], module.loss_scales)
+    return out
+
+
 def regions(depth_gt: torch.Tensor) -> dict[str, torch.Tensor]:
     """(B, 1, H, W) masks: sky (no ground truth), within 2 px of a depth edge (a jump of more than 5% to a
     4-neighbour), and the rest."""
@@ -61,19 +76,27 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=4)
     parser.add_argument("--size", default="128x416")
     parser.add_argument("--losses", nargs="+", default=["baseline", "stereo_normal", "full"])
+    parser.add_argument("--ckpt", nargs="+", type=Path,
+                        help="instead of the truth: these checkpoints' predictions, with each one's own loss")
     args = parser.parse_args()
     H, W = (int(x) for x in args.size.split("x"))
-    for loss_name in args.losses:
-        cfg = compose(["paths.output_dir=/tmp/prior_at_truth", f"loss={loss_name}", f"data.height={H}",
-                       f"data.width={W}", "data.num_workers=0"])
+    for run in args.ckpt or args.losses:
+        model = None
+        if args.ckpt:
+            model, _ = load_module(run)
+            model.eval()  # BatchNorm statistics stay as trained; the loss is what is measured
+        loss_name = run if model is None else f"{model.loss.extra_repr()} from {run}"
+        cfg = compose(["paths.output_dir=/tmp/prior_at_truth", f"loss={'full' if model else run}",
+                       f"data.height={H}", f"data.width={W}", "data.num_workers=0"])
         datamodule = instantiate(cfg.data)
         datamodule.setup("fit")
-        model = instantiate(cfg.model, loss=instantiate(cfg.loss))
+        model = model or instantiate(cfg.model, loss=instantiate(cfg.loss))
         values, grads, shares = defaultdict(float), defaultdict(float), defaultdict(lambda: defaultdict(float))
         for i, batch in enumerate(datamodule.val_dataloader()):
             if i == args.batches:
                 break
-            predictions = truth_predictions(batch, model.loss_scales)
+            predictions = (checkpoint_predictions(model, batch) if args.ckpt
+                           else truth_predictions(batch, model.loss_scales))
             out = model.compute_loss(batch, predictions)
             for name, value in out.weighted.items():
                 grad = None
@@ -87,7 +110,7 @@ def main() -> None:
                         shares[name][region] += float((grad.pow(2) * mask).sum() / grad.pow(2).sum()) / args.batches
         photometric = grads.get("photometric", float("nan"))
         print(f"loss={loss_name}, {args.batches} val batches of {cfg.data.batch_size} at {H}x{W}: weighted value at "
-              "the truth, |d/d inv_depth| there (finest level), its ratio to the photometric one, and where the "
+              f"{'the predictions' if args.ckpt else 'the truth'}, |d/d inv_depth| there (finest level), its ratio to the photometric one, and where the "
               "squared gradient lies (sky / near depth edges / rest)")
         for name in values:
             where = " / ".join(f"{shares[name][r]:.3f}" for r in ("sky", "edges", "rest")) if name in shares else "-"
