@@ -1,0 +1,33 @@
+"""The benchmark scripts run (on tiny inputs, one repeat): they are not tests of speed, but a change that breaks one
+should fail here rather than in front of the next person who measures."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = ["data.batch_size=1", "data.num_workers=0", "data.num_train=4", "data.num_val=2"]
+
+
+def _run(script: str, *args: str) -> str:
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), *args], cwd=REPO, env=env,
+                         capture_output=True, text=True, timeout=300, check=False)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout
+
+
+@pytest.mark.parametrize(("script", "args", "expected"), [
+    ("bench_step.py", ["--steps", "1", "--warmup", "0", "--sizes", "32x96", "--", *SMALL], "loss alone / step"),
+    ("bench_kernels.py", ["--size", "32x96", "--batch", "1", "--repeats", "1"], "4-level loss"),
+    ("bench_loss.py", ["--size", "32x96", "--batch", "1", "--repeats", "1"], "toolkit / reference"),
+    ("prior_at_truth.py", ["--batches", "1", "--size", "32x96", "--losses", "full"], "normal_direction"),
+    ("profile_step.py", ["--runs", "1", "--top", "3", "data.height=32", "data.width=96", *SMALL], "full / nets-only"),
+])
+def test_benchmark_script_runs(script, args, expected):
+    assert expected in _run(script, *args)
