@@ -30,6 +30,7 @@ from kornia.filters import spatial_gradient
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_loss import make_inputs
+from bench_step import detached
 from reference_loss import _mean_cross_product_normals
 
 from selfsup_geo.config import compose
@@ -112,10 +113,8 @@ def main() -> None:
         predictions = model.predict_geometry(real_batch)
 
     def loss(enabled):
-        leaves = {k: [x.detach().requires_grad_() for x in v] if isinstance(v, list) else v.detach().requires_grad_()
-                  for k, v in predictions.items()}
         with shared_geometry(enabled=enabled):
-            out = model.compute_loss(real_batch, leaves)
+            out = model.compute_loss(real_batch, detached(predictions))
         out.total.backward()
         return out.total.item()
 

@@ -51,7 +51,7 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
 
     The vectors are handled as separate (B, H, W) component maps: torch's ``linalg.cross`` and vector norms over
     the channel dimension of an NCHW map are several times slower on the CPU than these products of components
-    (benchmarks/bench_loss.py); the values are the same.
+    (benchmarks/bench_kernels.py); the values are the same.
 
     Args:
         depth: (B, 1, H, W) z-depth.

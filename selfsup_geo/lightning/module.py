@@ -20,6 +20,7 @@ from torch import nn
 from ..eval import compute_depth_metrics, compute_normal_metrics
 from ..geometry import inv_depth_to_depth, normals_from_depth, resize_intrinsics
 from ..geometry.memo import shared_geometry
+from ..geometry.normals import unit_vectors
 from ..losses import CompositeLoss, CompositeOutput
 
 __all__ = ["SelfSupGeoModule"]
@@ -321,7 +322,7 @@ def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.T
         if x is None:
             x = _area_resize(finest, level_size)
             if renormalise:
-                x = x * x.pow(2).sum(1, keepdim=True).clamp_min(1e-12).rsqrt()
+                x = unit_vectors(x, eps=1e-6)
         out.append(x)
     return out
 

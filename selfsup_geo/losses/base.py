@@ -90,7 +90,7 @@ def image_gradients(image: torch.Tensor) -> torch.Tensor:
     ``spatial_gradient(image, "sobel", order=1, normalized=True)``, exactly.
 
     Kornia's kernel applied as one depthwise convolution over the colour channels: kornia convolves each channel
-    as a separate one-channel image, which oneDNN runs 6-9x slower on the CPU (benchmarks/bench_loss.py).
+    as a separate one-channel image, which oneDNN runs slower on the CPU (benchmarks/bench_kernels.py).
 
     Args:
         image: (B, C, H, W).
