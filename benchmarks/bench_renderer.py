@@ -6,6 +6,17 @@ four 8-bit RGB PNGs and one 16-bit depth PNG from disk with OpenCV (``disk/rende
 samples/s decoding files gives than rendering them). Run (one core, numpy and torch single-threaded):
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 taskset -c 0 python benchmarks/bench_renderer.py
+
+``--cache``: the render cache instead (``SyntheticStreetDataset(cache_dir=...)``, training defaults: augmentation
+and sensor effects on), against fresh rendering in the same run: samples/s rendering afresh, filling the cache
+(render + encode + write), reading it back from the page cache (warm) and from disk (cold: the files' pages are
+dropped first with posix_fadvise), the size of an entry, and the CPU a DataLoader worker spends per batch (items
++ collation + the copy into shared memory that hands the batch to the main process), fresh and from the cache.
+Rates are per CPU-second of this process (``time.process_time``), so a busy second core does not skew them; wall
+times are printed too. The cache lives in a temporary directory under ``--cache-root`` (default: the system's).
+
+``--quantisation``: what rounding the images to 8 bits (as the dataset does, with or without the cache) changes in
+their statistics: the left image at t of ``--n`` samples at the first size, as rendered (float) and as delivered.
 """
 
 from __future__ import annotations
@@ -25,8 +36,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from torch.utils.data import default_collate
 
 from selfsup_geo.data import SyntheticStreetDataset
+
+STEP_SECONDS = 0.8  # compute of a training step at 128x416, batch 4, on the project's 2-core machine (benchmarks.md)
 
 
 def samples_per_second(height: int, width: int, n: int, **kwargs) -> float:
@@ -57,16 +71,119 @@ def disk_samples_per_second(height: int, width: int, n: int) -> float:
         return n / (time.perf_counter() - start)
 
 
+def _timed(fn, n: int) -> tuple[float, float]:
+    """(CPU seconds, wall seconds) of ``fn(i)`` for i in range(n)."""
+    cpu, wall = time.process_time(), time.perf_counter()
+    for i in range(n):
+        fn(i)
+    return time.process_time() - cpu, time.perf_counter() - wall
+
+
+def _drop_page_cache(directory: Path) -> None:
+    for path in directory.glob("*.zip"):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        finally:
+            os.close(fd)
+
+
+def _worker_batch(ds: SyntheticStreetDataset, indices: list[int]) -> None:
+    """What a DataLoader worker does for a batch: the items, collation, and the copy into shared memory."""
+    batch = default_collate([ds[i] for i in indices])
+    for tensor in batch.values():
+        tensor.share_memory_()
+
+
+def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None) -> None:
+    options = {"augment": True, "sensor_effects": True}  # the training split's defaults
+    fresh = SyntheticStreetDataset("train", n + 1, height, width, **options)
+    fresh[n]  # warm-up
+    with tempfile.TemporaryDirectory(dir=cache_root, prefix="render_cache_bench_") as tmp:
+        cached = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp, **options)
+        fill = _timed(lambda i: cached[i], n)
+        rows = {"fresh render": _timed(lambda i: fresh[i], n), "fill (miss)": fill}
+        rows["cache, warm"] = _timed(lambda i: cached[i], n)
+        _drop_page_cache(cached.cache.directory)
+        rows["cache, cold"] = _timed(lambda i: cached[i], n)
+        rows["fresh render, again"] = _timed(lambda i: fresh[i], n)
+        rows["cache, warm, again"] = _timed(lambda i: cached[i], n)
+        size = np.mean([p.stat().st_size for p in cached.cache.directory.glob("*.zip")])
+        batches = [list(range(b, b + batch)) for b in range(0, n - batch + 1, batch)]
+        per_batch = {}
+        for name, ds in (("fresh", fresh), ("cache", cached)):
+            cpu, _ = _timed(lambda b, ds=ds: _worker_batch(ds, batches[b]), len(batches))
+            per_batch[name] = cpu / len(batches)
+    fresh_rate = 2 * n / (rows["fresh render"][0] + rows["fresh render, again"][0])
+    print(f"\n{height}x{width}, augment + sensor effects, {n} samples, one core")
+    for name, (cpu, wall) in rows.items():
+        rate = n / cpu
+        print(f"  {name:20}: {rate:7.1f} samples/CPU-s ({1e3 * cpu / n:6.1f} ms CPU, {1e3 * wall / n:6.1f} ms wall"
+              f" per sample); x{rate / fresh_rate:5.1f} fresh")
+    print(f"  entry size: {size / 1e6:.3f} MB per sample; the default splits (2000 + 64 + 200 samples): "
+          f"{size * 2264 / 1e9:.2f} GB")
+    print(f"  worker CPU per batch of {batch} (items + collate + shared-memory copy): fresh "
+          f"{1e3 * per_batch['fresh']:.1f} ms, cache {1e3 * per_batch['cache']:.1f} ms "
+          f"(x{per_batch['fresh'] / per_batch['cache']:.1f}); against a {STEP_SECONDS} s step: fresh "
+          f"{per_batch['fresh'] / STEP_SECONDS:.1%}, cache {per_batch['cache'] / STEP_SECONDS:.1%}")
+
+
+def _stats(image: np.ndarray, valid: np.ndarray) -> dict[str, float]:
+    """Mean, std, mean gradient magnitude and low-texture fraction (gradient < 0.005 on valid pixels, docs/data.md)
+    of a (3,H,W) image, as tests/test_synthetic_dataset.py measures them."""
+    gx = np.abs(image[:, :-1, 1:] - image[:, :-1, :-1]).mean(0)
+    gy = np.abs(image[:, 1:, :-1] - image[:, :-1, :-1]).mean(0)
+    grad = np.sqrt(gx**2 + gy**2)
+    return {"mean": float(image.mean()), "std": float(image.std()), "gradient": float(grad.mean()),
+            "low texture": float((grad < 0.005)[valid[:-1, :-1]].mean())}  # fmt: skip
+
+
+def quantisation_mode(height: int, width: int, n: int) -> None:
+    print(f"\n8-bit images against the float renders: left image at t, {n} samples at {height}x{width}, train split")
+    for sensor in (False, True):
+        ds = SyntheticStreetDataset("train", n, height, width, sensor_effects=sensor)
+        rows, errors = {"float": [], "8-bit": []}, []
+        for i in range(n):
+            world, frame = ds.world(i), ds.frames(i)[0]
+            view = world.render(world.camera_pose(frame), ds.K, height, width)
+            rendered = ds._sensor(view.image.transpose(2, 0, 1), ds.scene_key(i), frame, 0)
+            delivered = ds[i]["image"].numpy()
+            assert np.array_equal(np.rint(np.clip(rendered, 0, 1) * 255) / np.float32(255), delivered)
+            valid = view.depth > 0
+            rows["float"].append(_stats(rendered, valid))
+            rows["8-bit"].append(_stats(delivered, valid))
+            errors.append(delivered - rendered)
+        err = np.stack(errors)
+        print(f"  sensor_effects={sensor!s:5}: 8-bit - float: RMS {err.std():.5f}, mean {err.mean():+.1e}, "
+              f"max |.| {np.abs(err).max():.5f} (1/255 = {1 / 255:.5f}; noise_std = {ds.noise_std if sensor else 0})")
+        for name, values in rows.items():
+            means = {k: np.mean([v[k] for v in values]) for k in values[0]}
+            print(f"    {name:5}: " + ", ".join(f"{k} {v:.4f}" for k, v in means.items()))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=40, help="samples per resolution")
+    parser.add_argument("--cache", action="store_true", help="the render cache against fresh rendering")
+    parser.add_argument("--cache-root", default=None, help="where the temporary cache goes (--cache)")
+    parser.add_argument("--batch", type=int, default=4, help="batch size of the per-batch CPU figure (--cache)")
+    parser.add_argument("--sizes", nargs="+", default=["128x416", "160x608"], help="HxW resolutions")
+    parser.add_argument("--quantisation", action="store_true", help="what the 8-bit images change")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
     print(
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}"
     )
-    for h, w in ((128, 416), (160, 608)):
+    sizes = [tuple(int(v) for v in size.split("x")) for size in args.sizes]
+    if args.quantisation:
+        quantisation_mode(*sizes[0], args.n)
+        return
+    if args.cache:
+        for h, w in sizes:
+            cache_mode(h, w, args.n, args.batch, args.cache_root)
+        return
+    for h, w in sizes:
         for augment, sensor in ((False, False), (True, True)):
             rate = samples_per_second(h, w, args.n, augment=augment, sensor_effects=sensor)
             disk = disk_samples_per_second(h, w, args.n)

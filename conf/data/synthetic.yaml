@@ -4,7 +4,7 @@ _target_: selfsup_geo.data.SyntheticDataModule
 height: 128
 width: 416
 batch_size: 4
-num_workers: 2          # > 0 uses persistent workers; a sample costs ~0.1 s of one core at 128x416
+num_workers: 2          # > 0 uses persistent workers; a sample costs ~0.1 s of one core at 128x416 to render
 num_train: 2000
 num_val: 64
 num_test: 200
@@ -16,3 +16,7 @@ exposure_jitter: 0.05   # gain in [1 - j, 1 + j]
 frames_per_scene: 1     # consecutive samples per drive; 1 = a new street every sample
 num_prev_frames: 1      # previous stereo pairs per sample (t-1 only)
 pin_memory: null        # null: pin when CUDA is available
+# Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
+# job and worker; bit for bit the same tensors. ~0.7 MB per sample at 128x416, ~1.6 GB for the default splits.
+# The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
+cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}

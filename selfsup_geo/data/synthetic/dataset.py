@@ -4,9 +4,18 @@ Every sample is a pure function of (seed, split, index): scenes are keyed by (se
 splits never share a scene, and all randomness (scene, sensor noise, augmentation) comes from
 ``numpy.random.default_rng`` seeded with such keys, never from global state. The same sample comes back in any
 process, with any number of workers, in any order.
+
+Images are 8-bit, as a camera's are: the rendered, exposed and noisy image is rounded to k / 255 before the
+(float) augmentation, with or without the render cache. The cache (``cache_dir``, ``cache.py``) stores exactly
+what the renderer produces before augmentation (8-bit images, float32 depth, normals and poses), so a sample read
+from it is bit for bit the sample rendered afresh.
 """
 
 from __future__ import annotations
+
+import inspect
+import os
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -14,12 +23,17 @@ from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
 from ..loading import SplitDataModule
+from .cache import RenderCache, cache_key, code_version
 from .camera import BASELINE, kitti_intrinsics
 from .world import SyntheticWorld
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
 _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); SeedSequence wants >= 0
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
+_FROM_8BIT = np.arange(256, dtype=np.float32) / np.float32(255)  # k -> k / 255, correctly rounded
+# The version of the code that produces a sample (render cache key): computed when the renderer is imported, so it
+# describes the code this process runs even if the sources are edited later.
+CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}"))
 
 
 def _positive_int(name: str, value) -> int:
@@ -49,6 +63,11 @@ class SyntheticStreetDataset(Dataset):
             so it is fixed per sample (epoch-independent).
         sensor_effects: per-image exposure gain and Gaussian noise, keyed on (scene, frame, camera).
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
+        cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
+            is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
+            and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
+
+    Images are quantised to 8 bits (k / 255) after the sensor effects and before augmentation, as a camera's are.
 
     A sample (dict of float32 tensors, no batch dimension):
         image, image_stereo, image_prev, image_prev_stereo (3,H,W) in [0,1]: left/right at t and t-1;
@@ -72,6 +91,7 @@ class SyntheticStreetDataset(Dataset):
         sensor_effects: bool = True,
         noise_std: float = 0.01,
         exposure_jitter: float = 0.05,
+        cache_dir: str | os.PathLike | None = None,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -90,6 +110,20 @@ class SyntheticStreetDataset(Dataset):
             raise ValueError(f"exposure_jitter must be below 1, got {exposure_jitter!r}")
         self.K = kitti_intrinsics(self.height, self.width)
         self.T_stereo = stereo_transform(BASELINE)[0].double().numpy()
+        if cache_dir is not None and not isinstance(cache_dir, (str, os.PathLike)):
+            raise ValueError(f"cache_dir must be a path, an empty string or None, got {cache_dir!r}")
+        self.cache_dir = Path(cache_dir).expanduser().absolute() if cache_dir else None
+        options = {
+            "seed": self.seed, "frames_per_scene": self.frames_per_scene, "num_prev_frames": self.num_prev_frames,
+            "sensor_effects": self.sensor_effects, "noise_std": self.noise_std,
+            "exposure_jitter": self.exposure_jitter,
+        }  # fmt: skip
+        self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION)
+        self.cache = None
+        if self.cache_dir is not None:
+            description = {"split": self.split, "height": self.height, "width": self.width, **options,
+                           "code_version": CODE_VERSION}  # fmt: skip
+            self.cache = RenderCache(self.cache_dir, self.cache_key, self._layout(), description)
 
     def __len__(self) -> int:
         return self.num_samples
@@ -108,24 +142,49 @@ class SyntheticStreetDataset(Dataset):
         return SyntheticWorld.for_frames(self.scene_key(index), self.frames(index))
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        key, frames, world = self.scene_key(index), self.frames(index), self.world(index)
+        index = self._check(index)
+        arrays = self.render(index) if self.cache is None else self.cache.get(index, self.render)
         colour_map = self._augmentation(index) if self.augment else None
-        poses = [world.camera_pose(f) for f in frames]
         sample: dict[str, torch.Tensor] = {"K": _tensor(self.K), "T_stereo": _tensor(self.T_stereo)}
+        for name, array in arrays.items():
+            if array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], then augmentation
+                image = _FROM_8BIT[array.transpose(2, 0, 1)]
+                sample[name] = _tensor(image if colour_map is None else colour_map(image))
+            else:
+                sample[name] = _tensor(array)
+        return sample
+
+    def render(self, index: int) -> dict[str, np.ndarray]:
+        """What the render cache stores for sample ``index``, rendered afresh (``_layout`` names its arrays): the
+        sample before augmentation, with images as 8-bit (H,W,3) arrays and everything else float32."""
+        key, frames, world = self.scene_key(index), self.frames(index), self.world(index)
+        poses = [world.camera_pose(f) for f in frames]
+        arrays: dict[str, np.ndarray] = {}
         for j, (frame, pose) in enumerate(zip(frames, poses)):
             left = world.render(pose, self.K, self.height, self.width)
             right = world.render(self.T_stereo @ pose, self.K, self.height, self.width)
-            suffix = "" if j == 0 else "_prev" if j == 1 else f"_prev_{j}"
+            suffix = _suffix(j)
             for cam, view in ((0, left), (1, right)):
                 image = self._sensor(view.image.transpose(2, 0, 1), key, frame, cam)  # (3,H,W), contiguous
-                if colour_map is not None:
-                    image = colour_map(image)
-                sample["image" + suffix + ("_stereo" if cam else "")] = _tensor(image)
-            sample["depth_gt" + suffix] = _tensor(left.depth[None])
-            sample["normals_gt" + suffix] = _tensor(left.normals.transpose(2, 0, 1))
+                arrays["image" + suffix + ("_stereo" if cam else "")] = _to_8bit(image)
+            arrays["depth_gt" + suffix] = _float32(left.depth[None])
+            arrays["normals_gt" + suffix] = _float32(left.normals.transpose(2, 0, 1))
             if j >= 1:
-                sample["pose_gt" if j == 1 else f"pose_gt_{j}"] = _tensor(pose @ np.linalg.inv(poses[0]))
-        return sample
+                arrays["pose_gt" if j == 1 else f"pose_gt_{j}"] = _float32(pose @ np.linalg.inv(poses[0]))
+        return arrays
+
+    def _layout(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """Names, shapes and dtypes of the arrays of :meth:`render`, in the order of a sample's keys."""
+        H, W = self.height, self.width
+        layout: dict[str, tuple[tuple[int, ...], str]] = {}
+        for j in range(self.num_prev_frames + 1):
+            suffix = _suffix(j)
+            layout["image" + suffix] = layout["image" + suffix + "_stereo"] = ((H, W, 3), "uint8")
+            layout["depth_gt" + suffix] = ((1, H, W), "float32")
+            layout["normals_gt" + suffix] = ((3, H, W), "float32")
+            if j >= 1:
+                layout["pose_gt" if j == 1 else f"pose_gt_{j}"] = ((4, 4), "float32")
+        return layout
 
     def _check(self, index: int) -> int:
         if not 0 <= index < self.num_samples:
@@ -162,6 +221,20 @@ class SyntheticStreetDataset(Dataset):
         return colour_map
 
 
+def _suffix(j: int) -> str:
+    return "" if j == 0 else "_prev" if j == 1 else f"_prev_{j}"
+
+
+def _to_8bit(image: np.ndarray) -> np.ndarray:
+    """(3,H,W) float in [0,1] -> (H,W,3) uint8, rounded to the nearest k / 255."""
+    levels = np.rint(np.clip(image, 0.0, 1.0) * np.float32(255)).astype(np.uint8)
+    return np.ascontiguousarray(levels.transpose(1, 2, 0))
+
+
+def _float32(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, np.float32)
+
+
 def _tensor(a: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(a, np.float32))
 
@@ -171,7 +244,8 @@ class SyntheticDataModule(SplitDataModule):
 
     The training split is shuffled with a generator seeded by ``seed`` and augmented if ``augment``; validation and
     test are neither. Other arguments are those of ``SyntheticStreetDataset``. ``num_workers`` > 0 uses persistent
-    workers; ``pin_memory`` defaults to whether CUDA is available.
+    workers; ``pin_memory`` defaults to whether CUDA is available. ``cache_dir`` (None here: no files written)
+    is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on.
     """
 
     def __init__(
@@ -191,6 +265,7 @@ class SyntheticDataModule(SplitDataModule):
         frames_per_scene: int = 1,
         num_prev_frames: int = 1,
         pin_memory: bool | None = None,
+        cache_dir: str | os.PathLike | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -200,7 +275,7 @@ class SyntheticDataModule(SplitDataModule):
         common = {
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
-            "exposure_jitter": exposure_jitter,
+            "exposure_jitter": exposure_jitter, "cache_dir": cache_dir,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, **common)
