@@ -2,6 +2,8 @@
 
     python benchmarks/prior_at_truth.py [--batches 4] [--size 128x416] [--losses baseline stereo_normal full]
     python benchmarks/prior_at_truth.py --ckpt RUN/checkpoints/last.ckpt ...   # at trained predictions instead
+    python benchmarks/prior_at_truth.py --losses full -- loss.terms.photometric.intensity_scale=255 \
+        loss.terms.photometric.channel_reduction=mean                          # other units (Hydra overrides)
 
 The predictions are set to the ground truth of validation batches (inverse depth 1/D, normals, pose; sky, which
 has no ground truth, at inverse depth 0 and normal (0, 0, -1)), and each loss config's terms are evaluated on the
@@ -78,6 +80,7 @@ def main() -> None:
     parser.add_argument("--losses", nargs="+", default=["baseline", "stereo_normal", "full"])
     parser.add_argument("--ckpt", nargs="+", type=Path,
                         help="instead of the truth: these checkpoints' predictions, with each one's own loss")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of the loss config (after --)")
     args = parser.parse_args()
     H, W = (int(x) for x in args.size.split("x"))
     for run in args.ckpt or args.losses:
@@ -87,9 +90,11 @@ def main() -> None:
             model.eval()  # BatchNorm statistics stay as trained; the loss is what is measured
         loss_name = run if model is None else f"{model.loss.extra_repr()} from {run}"
         cfg = compose(["paths.output_dir=/tmp/prior_at_truth", f"loss={'full' if model else run}",
-                       f"data.height={H}", f"data.width={W}", "data.num_workers=0"])
+                       f"data.height={H}", f"data.width={W}", "data.num_workers=0", *args.overrides])
         datamodule = instantiate(cfg.data)
         datamodule.setup("fit")
+        if model is not None and args.overrides:
+            model.loss = instantiate(cfg.loss)  # the checkpoint's predictions, this loss
         model = model or instantiate(cfg.model, loss=instantiate(cfg.loss))
         values, grads, shares = defaultdict(float), defaultdict(float), defaultdict(lambda: defaultdict(float))
         for i, batch in enumerate(datamodule.val_dataloader()):

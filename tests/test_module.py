@@ -76,6 +76,10 @@ def test_intensity_scale_multiplies_the_photometric_error():
     one = PhotometricLoss(temporal=False)(**args).loss
     grey = PhotometricLoss(temporal=False, intensity_scale=255.0)(**args).loss
     assert torch.allclose(grey, 255.0 * one)
+    lineage = PhotometricLoss(temporal=False, intensity_scale=1.02, channel_reduction="sum")(**args).loss
+    assert torch.allclose(lineage, 3 * 1.02 * one)  # Caffe's AbsLoss counts the three channels
+    with pytest.raises(ValueError, match="channel_reduction"):
+        PhotometricLoss(channel_reduction="max")
 
 
 def test_forward_gives_metric_depth():

@@ -32,3 +32,8 @@ visualization:
   num_images: 2
   at_validation: true
   columns: 4          # panels per line; each image's panels wrap onto several lines
+# Every validation's val/abs_rel and normal errors against the step: <run dir>/learning_curves.{csv,png}, and
+# plateau.json at the end (relative improvement over the last quarter of training; docs/training.md).
+learning_curves:
+  _target_: selfsup_geo.lightning.curves.LearningCurves
+  metrics: [val/abs_rel, val/normals_net_mean, val/normals_from_depth_mean]

@@ -10,6 +10,8 @@ defaults:
 
 model_checkpoint:
   monitor: val/eigen_abs_rel
+learning_curves:
+  metrics: [val/eigen_abs_rel, val/s2015_normalnet_mean, val/s2015_from_depth_mean]
 
 eigen_depth:
   _target_: selfsup_geo.lightning.DepthProtocolCallback

@@ -84,7 +84,7 @@ def compute_normal_metrics(gt, pred, mask=None) -> dict[str, float]:
         "mean": err.mean().item(),
         # numpy's median, as the field's evaluation code computes it: the mean of the two middle values for an
         # even count (torch.median returns the lower one).
-        "median": float(np.median(err.cpu().numpy())),
+        "median": float(np.median(err.detach().cpu().numpy())),
         "a11": (err < 11.25).double().mean().item(),
         "a22": (err < 22.5).double().mean().item(),
         "a30": (err < 30.0).double().mean().item(),

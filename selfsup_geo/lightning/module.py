@@ -18,6 +18,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..eval import compute_depth_metrics, compute_normal_metrics
+from ..eval.metrics import angular_error_deg
+from ..eval.regions import region_masks
 from ..geometry import inv_depth_to_depth, normals_from_depth, resize_intrinsics
 from ..geometry.memo import shared_geometry
 from ..geometry.normals import unit_vectors
@@ -205,8 +207,8 @@ class SelfSupGeoModule(L.LightningModule):
             metrics = {f"{prefix}/{k}": v for k, v in self.geometry_metrics(batch, predictions).items()}
             self.log_dict(metrics, on_epoch=True, batch_size=B, sync_dist=True)
 
-    def geometry_metrics(self, batch: Mapping[str, torch.Tensor],
-                         predictions: Mapping[str, Any] | None = None) -> dict[str, float]:
+    def geometry_metrics(self, batch: Mapping[str, torch.Tensor], predictions: Mapping[str, Any] | None = None,
+                         by_region: bool = False) -> dict[str, float]:
         """Depth metrics (metric scale, no median scaling: stereo fixes the scale) and normal angular errors
         of NormalNet (``normals_net_*``) and of normals computed from the predicted depth
         (``normals_from_depth_*``), per image and averaged over the batch.
@@ -215,6 +217,9 @@ class SelfSupGeoModule(L.LightningModule):
             batch: with ``image`` and ``depth_gt`` (``normals_gt`` for the normal errors).
             predictions: :meth:`predict_geometry` of this batch, when the caller has it: its finest level is what
                 ``self(image)`` would give, so the nets do not run a second time.
+            by_region: also ``<region>_abs_rel``, ``<region>_a1``, ``<region>_<normals>_mean`` and
+                ``<region>_fraction`` for the regions of :func:`selfsup_geo.eval.regions.region_masks`
+                (low-texture / textured, tilted / fronto-parallel; needs ``normals_gt``).
         """
         pred = self._full_resolution(batch["image"], predictions)
         depth = pred["depth"].float().clamp(self.min_depth, self.max_depth)
@@ -234,6 +239,11 @@ class SelfSupGeoModule(L.LightningModule):
                     if valid[b].any():
                         m = compute_normal_metrics(batch["normals_gt"][b], normals[b], valid[b, 0])
                         per_image[b].update({f"{name}_{k}": v for k, v in m.items()})
+            if by_region:
+                for b, metrics in enumerate(per_image):
+                    metrics.update(_region_metrics(batch["image"][b:b + 1], batch["normals_gt"][b:b + 1], gt[b:b + 1],
+                                                   depth[b:b + 1], valid[b:b + 1], {k: v[b:b + 1] for k, v in
+                                                                                     sources.items()}))
         keys = sorted({k for d in per_image for k in d})
         return {k: sum(d[k] for d in per_image if k in d) / max(1, sum(k in d for d in per_image)) for k in keys}
 
@@ -268,6 +278,20 @@ class SelfSupGeoModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         if self.run_config is not None:
             checkpoint["selfsup_geo_config"] = self.run_config
+
+
+def _region_metrics(image, normals_gt, gt, depth, valid, sources) -> dict[str, float]:
+    """One image's depth abs_rel / a1 and normal mean errors within each region of ``region_masks``."""
+    out = {}
+    for region, mask in region_masks(image, normals_gt, valid).items():
+        out[f"{region}_fraction"] = float(mask.sum() / valid.sum().clamp_min(1))
+        if mask.any():
+            m = compute_depth_metrics(gt[mask], depth[mask])
+            out.update({f"{region}_abs_rel": m["abs_rel"], f"{region}_a1": m["a1"]})
+            for name, normals in sources.items():
+                err = angular_error_deg(normals_gt[0].float(), normals[0].float(), dim=0)[mask[0, 0]]
+                out[f"{region}_{name}_mean"] = float(err.mean())
+    return out
 
 
 def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:

@@ -5,6 +5,7 @@ at it with ``_target_``), and list it in a ``conf/loss/*.yaml``. See docs/losses
 """
 
 from . import functional
+from .bounds import DepthNormalWithTrueNormals, SupervisedDepth, SupervisedNormals
 from .base import LossTerm, TermOutput, available_terms, masked_mean, register_term
 from .composite import CompositeLoss, CompositeOutput, LossConfigError
 from .depth_normal import DepthNormalConsistency
@@ -17,6 +18,7 @@ __all__ = [
     "CompositeLoss",
     "CompositeOutput",
     "DepthNormalConsistency",
+    "DepthNormalWithTrueNormals",
     "DepthTemporalConsistency",
     "InverseDepthSmoothness",
     "LossConfigError",
@@ -25,6 +27,8 @@ __all__ = [
     "NormalSmoothness",
     "NormalTemporalConsistency",
     "PhotometricLoss",
+    "SupervisedDepth",
+    "SupervisedNormals",
     "TermOutput",
     "available_terms",
     "functional",

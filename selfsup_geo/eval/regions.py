@@ -1,0 +1,61 @@
+"""Metrics by region, from exact ground truth: where photometric matching is ambiguous, and where inverse-depth
+smoothness is biased.
+
+The paper's argument is that normals help exactly where (1) photometric matching is ambiguous, i.e. on
+low-texture surfaces, and (2) an inverse-depth smoothness prior is wrong, i.e. on planes that are not
+fronto-parallel (on a plane, 1/D is affine in the pixel and its gradient vanishes only when the plane faces the
+camera). :func:`region_masks` splits the pixels with ground truth accordingly:
+
+- ``low_texture``: the image's gradient magnitude, after a Gaussian blur (sigma 1 px, so the sensor noise does
+  not count as texture), is below ``texture_threshold`` (in [0, 1] intensity per pixel; 0.01 = 2.55 grey levels);
+  ``textured`` is the rest;
+- ``tilted``: the true normal is more than ``tilt_deg`` (30) degrees from the fronto-parallel (0, 0, -1);
+  ``fronto`` is the rest;
+- and their four intersections (``low_texture_tilted`` ...).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from kornia.color import rgb_to_grayscale
+from kornia.filters import gaussian_blur2d, spatial_gradient
+
+__all__ = ["REGIONS", "region_masks", "tilt_from_fronto_parallel_deg"]
+
+REGIONS = ("low_texture", "textured", "tilted", "fronto", "low_texture_tilted", "low_texture_fronto",
+           "textured_tilted", "textured_fronto")
+
+
+def tilt_from_fronto_parallel_deg(normals: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) unit normals facing the camera -> (B, 1, H, W) angle to (0, 0, -1), degrees."""
+    return torch.rad2deg(torch.arccos((-normals[:, 2:3]).clamp(-1.0, 1.0)))
+
+
+def texture_magnitude(image: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) image in [0, 1] -> (B, 1, H, W) normalised Sobel gradient magnitude of its blurred grey."""
+    grey = gaussian_blur2d(rgb_to_grayscale(image.float()), (5, 5), (1.0, 1.0), border_type="replicate")
+    return spatial_gradient(grey, "sobel", normalized=True).pow(2).sum(2).sqrt()
+
+
+def region_masks(image: torch.Tensor, normals_gt: torch.Tensor, valid: torch.Tensor,
+                 texture_threshold: float = 0.01, tilt_deg: float = 30.0) -> dict[str, torch.Tensor]:
+    """(B, 1, H, W) bool masks of :data:`REGIONS`, each within ``valid``.
+
+    Args:
+        image: (B, 3, H, W) reference image in [0, 1].
+        normals_gt: (B, 3, H, W) true unit normals.
+        valid: (B, 1, H, W) bool, pixels with ground truth.
+    """
+    if not (texture_threshold > 0 and 0 < tilt_deg < 90 and math.isfinite(texture_threshold)):
+        raise ValueError(f"texture_threshold must be > 0 and tilt_deg in (0, 90), got {texture_threshold}, "
+                         f"{tilt_deg}")
+    low = texture_magnitude(image) < texture_threshold
+    tilted = tilt_from_fronto_parallel_deg(normals_gt.float()) > tilt_deg
+    base = {"low_texture": low, "textured": ~low, "tilted": tilted, "fronto": ~tilted}
+    masks = dict(base)
+    for t in ("low_texture", "textured"):
+        for g in ("tilted", "fronto"):
+            masks[f"{t}_{g}"] = base[t] & base[g]
+    return {k: m & valid for k, m in masks.items()}

@@ -1,0 +1,64 @@
+"""Metrics by region: low-texture vs textured, tilted vs fronto-parallel surfaces."""
+
+import pytest
+import torch
+from _analytic import plane_normal
+
+from selfsup_geo.eval.regions import REGIONS, region_masks, tilt_from_fronto_parallel_deg
+
+
+def _normal_map(n, H=24, W=40):
+    return n.float().view(1, 3, 1, 1).expand(1, 3, H, W).clone()
+
+
+@pytest.mark.parametrize(("tilt", "want"), [(0.0, 0.0), (29.0, 29.0), (31.0, 31.0), (90.0, 90.0)])
+def test_tilt_is_the_angle_to_the_fronto_parallel_normal(tilt, want):
+    assert tilt_from_fronto_parallel_deg(_normal_map(plane_normal(tilt))).mean().item() == pytest.approx(want, abs=1e-3)
+
+
+def test_a_flat_image_is_low_texture_and_stripes_are_textured():
+    H, W = 24, 40
+    valid = torch.ones(1, 1, H, W, dtype=torch.bool)
+    flat = torch.full((1, 3, H, W), 0.4) + 0.01 * torch.randn(1, 3, H, W)  # sensor noise is not texture
+    stripes = (torch.arange(W) // 2 % 2).float().view(1, 1, 1, W).expand(1, 3, H, W) * 0.5
+    n = _normal_map(plane_normal(0.0))
+    assert region_masks(flat, n, valid)["low_texture"].all()
+    assert region_masks(stripes, n, valid)["textured"].all()
+
+
+def test_masks_partition_the_valid_pixels():
+    H, W = 24, 40
+    image = torch.zeros(1, 3, H, W)
+    image[..., W // 2:] = (torch.arange(W // 2) % 2).float() * 0.6  # right half textured
+    normals = _normal_map(plane_normal(0.0))
+    normals[..., :H // 2, :] = _normal_map(plane_normal(60.0))[..., :H // 2, :]  # top half tilted by 60 degrees
+    valid = torch.ones(1, 1, H, W, dtype=torch.bool)
+    valid[..., -2:, :] = False
+    m = region_masks(image, normals, valid)
+    assert set(m) == set(REGIONS)
+    for a, b in (("low_texture", "textured"), ("tilted", "fronto")):
+        assert not (m[a] & m[b]).any() and ((m[a] | m[b]) == valid).all()
+    quarters = sum(m[k].sum() for k in REGIONS[4:])
+    assert quarters == valid.sum()
+    assert m["tilted"][..., :H // 2, :].all() and not m["tilted"][..., H // 2:, :].any()
+    assert m["low_texture_tilted"][..., 2:H // 2 - 2, 2:W // 2 - 3].all()
+
+
+def test_geometry_metrics_by_region_on_the_synthetic_world():
+    from selfsup_geo.data import SyntheticStreetDataset
+    from selfsup_geo.lightning import SelfSupGeoModule
+    from selfsup_geo.losses import CompositeLoss
+    from selfsup_geo.models import DepthNet, NormalNet, PoseNet
+
+    sample = SyntheticStreetDataset("val", num_samples=1, height=64, width=208)[0]
+    batch = {k: v[None] for k, v in sample.items() if torch.is_tensor(v)}
+    loss = CompositeLoss({"photometric": {"weight": 1.0}, "normal_smoothness": {"weight": 1.0}})
+    model = SelfSupGeoModule(DepthNet("resnet18_small", scales=[0]), PoseNet(), loss,
+                             normal_net=NormalNet("resnet18_small", scales=[0])).eval()
+    with torch.no_grad():
+        m = model.geometry_metrics(batch, by_region=True)
+    assert sum(m[f"{r}_fraction"] for r in REGIONS[4:]) == pytest.approx(1.0)
+    for r in ("low_texture", "textured", "tilted", "fronto"):
+        if m[f"{r}_fraction"] > 0:
+            assert {f"{r}_abs_rel", f"{r}_normals_net_mean", f"{r}_normals_from_depth_mean"} <= set(m)
+    assert "abs_rel" in m and "low_texture_abs_rel" not in model.geometry_metrics(batch)
