@@ -40,7 +40,9 @@ from torch.utils.data import default_collate
 
 from selfsup_geo.data import SyntheticStreetDataset
 
-STEP_SECONDS = 0.8  # compute of a training step at 128x416, batch 4, on the project's 2-core machine (benchmarks.md)
+# Compute of a training step (batch 4, loader excluded) on the project's 2-core machine: docs/benchmarks.md, "Speed:
+# a training step" (2026-12-13). The data's CPU per batch is reported against it.
+STEP_SECONDS = {(128, 416): 0.823, (160, 608): 2.351}
 
 
 def samples_per_second(height: int, width: int, n: int, **kwargs) -> float:
@@ -122,10 +124,14 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
               f" per sample); x{rate / fresh_rate:5.1f} fresh")
     print(f"  entry size: {size / 1e6:.3f} MB per sample; the default splits (2000 + 64 + 200 samples): "
           f"{size * 2264 / 1e9:.2f} GB")
-    print(f"  worker CPU per batch of {batch} (items + collate + shared-memory copy): fresh "
-          f"{1e3 * per_batch['fresh']:.1f} ms, cache {1e3 * per_batch['cache']:.1f} ms "
-          f"(x{per_batch['fresh'] / per_batch['cache']:.1f}); against a {STEP_SECONDS} s step: fresh "
-          f"{per_batch['fresh'] / STEP_SECONDS:.1%}, cache {per_batch['cache'] / STEP_SECONDS:.1%}")
+    line = (f"  worker CPU per batch of {batch} (items + collate + shared-memory copy): fresh "
+            f"{1e3 * per_batch['fresh']:.1f} ms, cache {1e3 * per_batch['cache']:.1f} ms "
+            f"(x{per_batch['fresh'] / per_batch['cache']:.1f})")
+    step = STEP_SECONDS.get((height, width))
+    if step is not None and batch == 4:
+        line += (f"; against the {step} s step of batch 4: fresh {per_batch['fresh'] / step:.1%}, "
+                 f"cache {per_batch['cache'] / step:.1%}")
+    print(line)
 
 
 def _stats(image: np.ndarray, valid: np.ndarray) -> dict[str, float]:

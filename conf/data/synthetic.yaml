@@ -17,6 +17,6 @@ frames_per_scene: 1     # consecutive samples per drive; 1 = a new street every 
 num_prev_frames: 1      # previous stereo pairs per sample (t-1 only)
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
-# job and worker; bit for bit the same tensors. ~0.7 MB per sample at 128x416, ~1.6 GB for the default splits.
+# job and worker; bit for bit the same tensors. 0.64 MB per sample at 128x416: 1.3 GB for the 2000 training samples.
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}

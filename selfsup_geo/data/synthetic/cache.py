@@ -91,8 +91,11 @@ def _encode(array: np.ndarray) -> tuple[str, bytes]:
         if not ok:
             raise ValueError(f"PNG encoding failed for an array of shape {array.shape}")
         return "png", png.tobytes()
-    planes = np.ascontiguousarray(array).view(np.uint8).reshape(-1, array.dtype.itemsize).T
-    return "planes-zlib", zlib.compress(np.ascontiguousarray(planes).tobytes(), _ZLIB_LEVEL)
+    elements = np.ascontiguousarray(array).view(np.uint8).reshape(-1, array.dtype.itemsize)
+    planes = np.empty(elements.shape[::-1], np.uint8)
+    for k in range(array.dtype.itemsize):  # byte k of every element, one plane at a time (4x a strided transpose)
+        planes[k] = elements[:, k]
+    return "planes-zlib", zlib.compress(planes.tobytes(), _ZLIB_LEVEL)
 
 
 def _decode(codec: str, data: bytes, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
@@ -108,7 +111,10 @@ def _decode(codec: str, data: bytes, shape: tuple[int, ...], dtype: np.dtype) ->
         if len(raw) != count * dtype.itemsize:
             raise CorruptEntry(f"float member holds {len(raw)} bytes, expected {count * dtype.itemsize}")
         planes = np.frombuffer(raw, np.uint8).reshape(dtype.itemsize, count)
-        return np.ascontiguousarray(planes.T).view(dtype).reshape(shape)
+        elements = np.empty((count, dtype.itemsize), np.uint8)
+        for k in range(dtype.itemsize):
+            elements[:, k] = planes[k]
+        return elements.view(dtype).reshape(shape)
     raise CorruptEntry(f"unknown codec {codec!r}")
 
 

@@ -30,7 +30,6 @@ from .world import SyntheticWorld
 SPLITS = {"train": 0, "val": 1, "test": 2}
 _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); SeedSequence wants >= 0
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
-_FROM_8BIT = np.arange(256, dtype=np.float32) / np.float32(255)  # k -> k / 255, correctly rounded
 # The version of the code that produces a sample (render cache key): computed when the renderer is imported, so it
 # describes the code this process runs even if the sources are edited later.
 CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}"))
@@ -148,7 +147,8 @@ class SyntheticStreetDataset(Dataset):
         sample: dict[str, torch.Tensor] = {"K": _tensor(self.K), "T_stereo": _tensor(self.T_stereo)}
         for name, array in arrays.items():
             if array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], then augmentation
-                image = _FROM_8BIT[array.transpose(2, 0, 1)]
+                image = array.transpose(2, 0, 1).astype(np.float32, order="C")
+                image /= np.float32(255)  # k / 255, correctly rounded
                 sample[name] = _tensor(image if colour_map is None else colour_map(image))
             else:
                 sample[name] = _tensor(array)
