@@ -1,0 +1,6 @@
+"""``python -m selfsup_geo.export ckpt_path=... format=onnx|torchscript``"""
+
+from .cli import main
+
+if __name__ == "__main__":
+    main()
