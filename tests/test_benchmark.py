@@ -2,7 +2,7 @@
 
 import json
 
-from selfsup_geo.benchmark import QUICK, Budget, format_tables, main, run_overrides
+from selfsup_geo.benchmark import QUICK, RESEARCH, Budget, format_tables, main, run_overrides
 
 
 def test_runs_differ_only_in_loss_and_seed(tmp_path):
@@ -41,7 +41,10 @@ def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
     assert set(saved["results"]) == {"baseline", "stereo_normal"}
     assert "normals_net_mean" in saved["results"]["stereo_normal"]["0"]
     assert "normals_net_mean" not in saved["results"]["baseline"]["0"]
-    assert "Table I" in (out / "tables.md").read_text() and (out / "results.csv").exists()
+    tables = (out / "tables.md").read_text()
+    assert "Table I" in tables and (out / "results.csv").exists()
+    assert "abs_rel by region" in tables and "low_texture_tilted_abs_rel" in saved["results"]["baseline"]["0"]
+    assert (out / "curves.png").stat().st_size > 0  # every run's validation curve
 
     import selfsup_geo.train
 
@@ -51,3 +54,14 @@ def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setattr(selfsup_geo.train, "train", no_training)
     assert main(args) == 0
     assert Budget(1, 32, 96, 4, 2).overrides()[0] == "trainer.max_steps=1"
+
+
+def test_the_research_preset_is_the_experiment_config_with_two_lr_drops():
+    overrides = RESEARCH.overrides()
+    assert overrides[0] == "experiment=research_cpu"
+    assert "model.scheduler.milestones=[1800,2550]" in overrides and "trainer.val_check_interval=250" in overrides
+    from selfsup_geo.config import compose
+
+    cfg = compose(["paths.output_dir=/tmp/r", *overrides])
+    assert (cfg.data.height, cfg.data.width, cfg.trainer.max_steps) == (64, 208, 3000)
+    assert list(cfg.model.scheduler.milestones) == [1800, 2550]

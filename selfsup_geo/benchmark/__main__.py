@@ -1,0 +1,5 @@
+import sys
+
+from .ablation import main
+
+sys.exit(main())

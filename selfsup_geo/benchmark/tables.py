@@ -1,0 +1,158 @@
+"""The ablation's report: the paper's Tables I and II (mean ± spread over seeds), paired differences against the
+baseline, the region table, the learning curves of every run, and the per-run numbers as CSV and JSON."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import statistics
+from pathlib import Path
+
+from ..eval.regions import REGIONS
+from ..lightning.curves import plot_curves, read_curves
+
+__all__ = ["LOSS_LABELS", "format_tables", "plot_ablation_curves", "write_results"]
+
+LOSS_LABELS = {
+    "baseline": "Stereo + Inv.Depth.Smoothness",
+    "stereo_normal": "Stereo + Normal",
+    "full": "Stereo + Normal + Temporal",
+    "photometric_only": "bound: photometric only (floor)",
+    "true_normals": "bound: Stereo + L_DN with true normals",
+    "supervised": "bound: supervised (ground truth)",
+}
+# Depth columns of Table I (lower is better for the first four, higher for the accuracies).
+TABLE_I = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+TABLE_II = ("mean", "median", "a11", "a22", "a30")
+REGION_COLUMNS = ("low_texture_tilted", "low_texture_fronto", "textured_tilted", "textured_fronto",
+                  "low_texture", "textured", "tilted", "fronto")
+assert set(REGION_COLUMNS) == set(REGIONS)
+
+Results = dict[str, dict[int, dict[str, float]]]
+
+
+def label(loss: str) -> str:
+    if loss in LOSS_LABELS:
+        return LOSS_LABELS[loss]
+    base = next((k for k in ("baseline", "stereo_normal", "full") if loss.startswith(f"tuned_{k}")), None)
+    return f"{LOSS_LABELS[base]}, tuned ({loss})" if base else loss
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return math.nan, math.nan
+    return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
+
+
+def _cell(values: list[float], digits: int = 3) -> str:
+    mean, std = _mean_std(values)
+    return "n/a" if math.isnan(mean) else f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def _baseline_of(results: Results) -> str | None:
+    return next((k for k in ("tuned_baseline", "baseline") if k in results), None)
+
+
+def _paired(runs: dict[int, dict[str, float]], base: dict[int, dict[str, float]], key: str) -> list[float]:
+    return [runs[s][key] - base[s][key] for s in sorted(set(runs) & set(base)) if key in runs[s] and key in base[s]]
+
+
+def format_tables(results: Results) -> str:
+    """Markdown tables in the layout of the paper's Tables I and II (mean ± std over seeds), and paired deltas."""
+    seeds = sorted({s for runs in results.values() for s in runs})
+    lines = [f"Seeds: {', '.join(map(str, seeds))}. Cells: mean ± sample std over seeds.", "",
+             "**Table I (depth)** — lower is better for abs_rel..rmse_log, higher for the accuracies", "",
+             "| Method | " + " | ".join(TABLE_I) + " |", "|---" * (len(TABLE_I) + 1) + "|"]
+    for loss, runs in results.items():
+        cells = [_cell([r.get(k) for r in runs.values()]) for k in TABLE_I]
+        lines.append(f"| {label(loss)} | " + " | ".join(cells) + " |")
+    lines += ["", "**Table II (normals, degrees / fractions)** — lower is better for mean/median", "",
+              "| Method | normals from | " + " | ".join(TABLE_II) + " |", "|---" * (len(TABLE_II) + 2) + "|"]
+    for loss, runs in results.items():
+        for source, name in (("normals_net", "NormalNet"), ("normals_from_depth", "depth")):
+            values = [[r.get(f"{source}_{k}") for r in runs.values()] for k in TABLE_II]
+            if all(math.isnan(_mean_std(v)[0]) for v in values):
+                continue
+            cells = [_cell(v, d) for v, d in zip(values, [2, 2, 3, 3, 3])]
+            lines.append(f"| {label(loss)} | {name} | " + " | ".join(cells) + " |")
+    base_name = _baseline_of(results)
+    if base_name and len(results) > 1:
+        lines += ["", (f"**Paired differences against {label(base_name)}** (same seed; negative = lower than the "
+                       "baseline; `wins` = seeds where the method is better)"), "",
+                  "| Method | Δ abs_rel | Δ rmse | Δ a1 | wins abs_rel | Δ normals-from-depth mean (deg) |",
+                  "|---|---|---|---|---|---|"]
+        base = results[base_name]
+        for loss, runs in results.items():
+            if loss == base_name:
+                continue
+            d = {k: _paired(runs, base, k) for k in ("abs_rel", "rmse", "a1", "normals_from_depth_mean")}
+            common = sorted(set(runs) & set(base))
+            wins = sum(runs[s]["abs_rel"] < base[s]["abs_rel"] for s in common)
+            lines.append(f"| {label(loss)} | {_cell(d['abs_rel'])} | {_cell(d['rmse'])} | "
+                         f"{_cell(d['a1'])} | {wins}/{len(common)} | {_cell(d['normals_from_depth_mean'], 2)} |")
+    net_vs_depth = []
+    for loss, runs in results.items():
+        diffs = [r["normals_net_mean"] - r["normals_from_depth_mean"] for r in runs.values()
+                 if "normals_net_mean" in r and "normals_from_depth_mean" in r]
+        if diffs:
+            net_vs_depth.append(f"| {label(loss)} | {_cell(diffs, 2)} | {sum(x < 0 for x in diffs)}/{len(diffs)} |")
+    if net_vs_depth:
+        lines += ["", "**NormalNet against normals from depth** (same run; negative = NormalNet better)", "",
+                  "| Method | Δ mean error (deg) | runs where NormalNet is better |", "|---|---|---|", *net_vs_depth]
+    lines += format_region_table(results)
+    return "\n".join(lines)
+
+
+def format_region_table(results: Results) -> list[str]:
+    """abs_rel by region (low-texture / textured x tilted / fronto-parallel), and its paired difference."""
+    if not any(f"{REGION_COLUMNS[0]}_abs_rel" in r for runs in results.values() for r in runs.values()):
+        return []
+    shares = [_mean_std([r.get(f"{c}_fraction") for runs in results.values() for r in runs.values()])[0]
+              for c in REGION_COLUMNS]
+    title = ("**abs_rel by region** (tilted: true normal > 30° from fronto-parallel; low texture: blurred image "
+             "gradient < 0.01 per pixel)")
+    lines = ["", title, "",
+             "| Method | " + " | ".join(REGION_COLUMNS) + " |", "|---" * (len(REGION_COLUMNS) + 1) + "|",
+             "| share of pixels | " + " | ".join(f"{x:.3f}" for x in shares) + " |"]
+    for loss, runs in results.items():
+        lines.append(f"| {label(loss)} | " + " | ".join(_cell([r.get(f"{c}_abs_rel") for r in runs.values()])
+                                                        for c in REGION_COLUMNS) + " |")
+    base_name = _baseline_of(results)
+    if base_name:
+        lines += ["", f"Paired Δ abs_rel by region against {label(base_name)} (negative = better):", "",
+                  "| Method | " + " | ".join(REGION_COLUMNS) + " |", "|---" * (len(REGION_COLUMNS) + 1) + "|"]
+        for loss, runs in results.items():
+            if loss != base_name:
+                cells = [_cell(_paired(runs, results[base_name], f"{c}_abs_rel")) for c in REGION_COLUMNS]
+                lines.append(f"| {label(loss)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def plot_ablation_curves(out: Path, results: Results) -> Path | None:
+    """``<out>/curves.png``: every run's validation curves, one colour per loss (seeds dashed alike)."""
+    runs = {}
+    for loss in results:
+        for seed in sorted(results[loss]):
+            csv_path = out / loss / f"seed_{seed}" / "learning_curves.csv"
+            if csv_path.exists():
+                runs[f"{loss} s{seed}"] = read_curves(csv_path)
+    if not runs:
+        return None
+    return plot_curves(runs, out / "curves.png", title=f"validation curves, {out}")
+
+
+def write_results(out: Path, results: Results, header: str, extra: list[str]) -> str:
+    tables = format_tables(results)
+    (out / "tables.md").write_text(header + tables + "\n")
+    (out / "results.json").write_text(json.dumps({"header": header, "extra": extra, "results": results}, indent=2))
+    keys = sorted({k for runs in results.values() for r in runs.values() for k in r})
+    with open(out / "results.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["loss", "seed", *keys])
+        for loss, runs in results.items():
+            for seed, r in sorted(runs.items()):
+                writer.writerow([loss, seed, *(r.get(k, "") for k in keys)])
+    plot_ablation_curves(out, results)
+    return header + tables
