@@ -5,6 +5,12 @@ import torch
 
 # Keep BLAS/OpenMP to the two cores of the CI machine and out of the way of DataLoader workers.
 os.environ.setdefault("OMP_NUM_THREADS", "2")
+# The synthetic world's render cache (conf/data/synthetic.yaml) goes to a folder of this test session, not to the
+# user's ~/.cache; subprocesses inherit it.
+if "SELFSUP_GEO_CACHE" not in os.environ:
+    import tempfile
+
+    os.environ["SELFSUP_GEO_CACHE"] = tempfile.mkdtemp(prefix="selfsup_geo_test_cache_")
 
 
 @pytest.fixture
