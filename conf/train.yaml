@@ -12,6 +12,7 @@ defaults:
   - hydra: default
   - _self_
   - experiment: null
+  - hparams_search: null   # the paper's weight search (conf/hparams_search; needs the [sweep] extra)
   - debug: null
 
 task_name: train

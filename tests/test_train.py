@@ -27,7 +27,8 @@ def _run(args, cwd, timeout=600):
                           capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("loss", ["full", "stereo_normal", "baseline"])
+@pytest.mark.parametrize("loss", ["full", "stereo_normal", "baseline", "supervised", "true_normals",
+                                  "photometric_only"])
 def test_fast_dev_run_for_each_loss(loss, tiny_overrides):
     cfg = compose([f"loss={loss}", "debug=fast_dev_run", *tiny_overrides])
     metrics = train(cfg)
