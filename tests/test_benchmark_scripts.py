@@ -31,3 +31,19 @@ def _run(script: str, *args: str) -> str:
 ])
 def test_benchmark_script_runs(script, args, expected):
     assert expected in _run(script, *args)
+
+
+def test_sweep_report_tabulates_finished_unfinished_and_failed_trials(tmp_path):
+    rows = {0: ("1.5", "0.27"), 1: ("29.4", None), 2: ("8.2", "1.03")}
+    for n, (weight, abs_rel) in rows.items():
+        trial = tmp_path / f"trial_{n}"
+        (trial / ".hydra").mkdir(parents=True)
+        (trial / ".hydra" / "overrides.yaml").write_text(
+            f"- loss.terms.inv_depth_smoothness.weight={weight}\n- hparams_search=baseline_weights\n")
+        if abs_rel:
+            (trial / "metrics.yaml").write_text(f"val/abs_rel: {abs_rel}\ntrain/global_step: 600\n")
+    (tmp_path / "trial_1" / "failed.txt").write_text("killed")
+    text = _run("sweep_report.py", str(tmp_path))
+    lines = [line for line in text.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert [line.split(" | ")[0] for line in lines] == ["| 0", "| 2", "| 1"]  # best first, failed last
+    assert "failed" in lines[-1] and (tmp_path / "trials.csv").exists() and (tmp_path / "trials.png").exists()
