@@ -4,7 +4,7 @@ Each term is written from the paper's equations on its own, in plain torch: it b
 ``F.normalize``, builds sampling grids and image gradients itself, sharing nothing with the other terms or with
 the toolkit. ``bench_loss.py`` checks that it gives the toolkit's values (so the two compute the same thing)
 and times both. Conventions as in docs/losses.md: depth = 1/(inv_depth + 1e-4), normals face the camera,
-T_t_to_prev maps frame-t points into frame t-1, photometric error in grey levels (x255), paper weights.
+T_t_to_prev maps frame-t points into frame t-1, photometric error in Depth-VO-Feat's units (x1.02, summed over the colour channels), paper weights.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def photometric(b):
     for src, T in ((b["image_stereo"], b["T_stereo"]), (b["image_prev"], b["T_t_to_prev"])):
         grid, valid = _to_pixels(_points(depth, b["K"]), T, b["K"])
         warped = F.grid_sample(src, grid, align_corners=True)
-        total = total + _masked_mean(255.0 * (b["image"] - warped).abs().mean(1, keepdim=True), valid)
+        total = total + _masked_mean(1.02 * (b["image"] - warped).abs().sum(1, keepdim=True), valid)
     return total
 
 
