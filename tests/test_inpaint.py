@@ -1,6 +1,7 @@
 """fill_depth_colorization: the toolbox's system built right, solvers that agree, recovery of known answers."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -59,14 +60,46 @@ def test_solvers_agree_with_a_plain_dense_solve():
     depth = np.where((rng.random(view.depth.shape) < 0.1) & (view.depth > 0), view.depth, 0.0)
     fast = fill_depth_colorization(view.image, depth, solver="nested_dissection")
     plain = fill_depth_colorization(view.image, depth, solver="spsolve")
+    mixed = fill_depth_colorization(view.image, depth, solver="mixed_precision")
     A = colorization_system(view.image.astype(np.float64), depth > 0).toarray()
     dense = np.linalg.solve(A, (depth > 0).ravel() * depth.ravel()).reshape(depth.shape)
     np.testing.assert_allclose(fast, dense, rtol=1e-9)
     np.testing.assert_allclose(plain, dense, rtol=1e-9)
+    np.testing.assert_allclose(mixed, dense, rtol=1e-8)
     # The same system, sparse LU: what the benchmark's speed-up is measured against.
     sparse = spla.spsolve(colorization_system(view.image.astype(np.float64), depth > 0).tocsc(),
                           ((depth > 0) * depth).ravel())
     np.testing.assert_allclose(fast.ravel(), sparse, rtol=1e-9)
+
+
+def _kitti_like_frame(h=60, w=200, density=0.05, seed=4):
+    """A street view with LiDAR-like sparse depth: 5% of the pixels known, up to 80 m, none in the sky."""
+    view = _render(h, w, (5, 1))
+    rng = np.random.default_rng(seed)
+    keep = (rng.random(view.depth.shape) < density) & (view.depth > 0) & (view.depth <= 80)
+    return view.image, np.where(keep, view.depth, 0.0).astype(np.float64)
+
+
+def test_mixed_precision_default_matches_spsolve_to_1e_4_m_without_falling_back():
+    rgb, depth = _kitti_like_frame()
+    assert 0.03 < np.mean(depth > 0) < 0.06 and depth.max() > 40
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no fallback warning: the refinement converged
+        mixed = fill_depth_colorization(rgb, depth)  # the default solver
+    plain = fill_depth_colorization(rgb, depth, solver="spsolve")
+    assert np.abs(mixed - plain).max() <= 1e-4
+    assert np.abs(mixed - plain).max() <= 1e-6  # the default tol leaves far less than the 1e-4 m asked for
+
+
+@pytest.mark.parametrize("kwargs", [{"maxiter": 0}, {"maxiter": 1, "tol": 0.0}])
+def test_mixed_precision_warns_and_falls_back_to_the_exact_solve_when_refinement_does_not_converge(kwargs):
+    rgb, depth = _kitti_like_frame()
+    with pytest.warns(RuntimeWarning, match="falling back to the float64 direct solve"):
+        filled = fill_depth_colorization(rgb, depth, solver="mixed_precision", **kwargs)
+    exact = fill_depth_colorization(rgb, depth, solver="nested_dissection")
+    np.testing.assert_array_equal(filled, exact)  # the fallback is the float64 direct solve itself
+    plain = fill_depth_colorization(rgb, depth, solver="spsolve")
+    assert np.abs(filled - plain).max() <= 1e-8
 
 
 @pytest.mark.parametrize("key", [(5, 1), (2, 2)])
@@ -138,7 +171,11 @@ def test_depth_edge_that_is_an_image_edge_stays_sharp():
         (np.zeros((4, 5, 3)), np.full((4, 5), np.nan), {}, "1 non-finite|20 non-finite"),
         (np.zeros((4, 5, 3)), -np.ones((4, 5)), {}, "20 negative"),
         (np.zeros((4, 5, 3)), np.zeros((4, 5)), {}, "no known pixel"),
-        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"solver": "cg"}, "solver must be one of nested_dissection"),
+        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"solver": "cg"}, "solver must be one of mixed_precision, nested"),
+        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"tol": -1.0}, "tol must be a finite number >= 0"),
+        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"tol": np.inf}, "tol must be a finite number >= 0"),
+        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"maxiter": 2.5}, "maxiter must be an integer >= 0"),
+        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"maxiter": -1}, "maxiter must be an integer >= 0"),
         (np.zeros((4, 5, 3)), np.ones((4, 5)), {"alpha": 0}, "alpha must be a positive number"),
         (np.zeros((1, 5, 3)), np.ones((1, 5)), {}, "at least 2x2"),
     ],

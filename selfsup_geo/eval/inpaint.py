@@ -19,16 +19,38 @@ Solving: the matrix is a 9-point stencil on the pixel grid with rows weakly diag
 of |A_cn|, strictly at known pixels). No weight is 0: a window of n <= 9 values holding g_c and g_n has variance
 >= (g_n - g_c)^2 / (2n), so w_cn >= exp(-2n / 0.6) >= exp(-30) before normalisation. The grid graph is therefore
 connected, and with one known pixel the matrix is irreducibly diagonally dominant: non-singular, and Gaussian
-elimination needs no pivoting. ``solver="nested_dissection"`` (default) orders the unknowns by geometric nested
-dissection of the grid (a one-pixel row or column separates two halves of a 9-point grid; halves first,
-separator last, recursively), the fill-reducing order for grid graphs, and factorises with SuperLU in that order
-without pivoting. ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial
-pivoting), the reference. Both are direct and agree to rounding; benchmarks/bench_inpaint.py times them.
+elimination needs no pivoting. The unknowns are ordered by geometric nested dissection of the grid (a one-pixel
+row or column separates two halves of a 9-point grid; halves first, separator last, recursively), the
+fill-reducing order for grid graphs, and SuperLU factorises in that order without pivoting.
+
+``solver="mixed_precision"`` (default) factorises in single precision and refines in double (Wilkinson's
+iterative refinement, what LAPACK's dsgesv does): x <- x + LU32^-1 (b - A x), the residual in float64 with the
+float64 matrix. Each step shrinks the error by about cond(A) * 6e-8 (measured 2e-3 per step on 375x1242 KITTI-like
+frames), so 3 steps reach 1e-9 m; it stops when the last correction is <= ``tol`` times max(depth) everywhere
+(default 1e-8: 1e-6 m at 100 m; the error left is about the contraction times that). If a correction is not
+below half the previous one, or ``maxiter`` steps do not reach ``tol``, or the float32 factorisation fails, it
+warns and falls back to the float64 solve. ``solver="nested_dissection"`` is that float64 nested-dissection LU
+(the previous default); ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial
+pivoting), the reference. All three agree to rounding; benchmarks/bench_inpaint.py times them.
+
+Why not an iterative solver (AMG, Krylov)? The matrix is not symmetric, and in general no diagonal scaling makes
+it so: w_cn is exp(-(g_n - g_c)^2 / csig_c) over the row's sum, csig_c differs from csig_n, and the products
+round 3-cycles, w_ab w_bc w_ca and w_ac w_cb w_ba, which any scaling keeps, differ. So CG / MINRES do not
+apply and GMRES / BiCGStab are needed. It is also badly conditioned: 8-bit images quantise smooth gradients
+(the sky) into one-level bands whose mutual weights are ~5e-4, and the top third of a KITTI frame has no LiDAR,
+so the depth there is set by weak leaks across those bands. Measured on 375x1242 fixture frames (CPU seconds per frame,
+one thread, docs/benchmarks.md): pyamg smoothed aggregation (nonsymmetric, evolution strength) + GMRES to rtol
+1e-10, the best pyamg set-up, 9.3-12.7 s (``benchmarks/bench_inpaint.py --amg``), as slow as ``spsolve`` (10.4 s);
+symmetric-strength SA + GMRES 9.3 s and ``pyamg.solve``'s black-box choice 57 s (set-up and solve); classical
+(Ruge-Stuben) AMG + BiCGStab 17-21 s; AIR stalls at a 2e-3 relative residual; SuperLU ILU + GMRES does not reach
+1e-2 m in 600 iterations. The float64 direct solve takes 2.7 s, the mixed-precision one 2.3 s (1.6 s of it the
+float32 factorisation).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -44,21 +66,29 @@ __all__ = [
 ]
 
 GREY_WEIGHTS = np.array([0.2989, 0.5870, 0.1140])  # MATLAB rgb2gray, which the toolbox uses
-INPAINT_SOLVERS = ("nested_dissection", "spsolve")
+INPAINT_SOLVERS = ("mixed_precision", "nested_dissection", "spsolve")
 _OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
 _LOG_001 = math.log(0.01)
 _CSIG_FLOOR = 2e-6
 _ND_LEAF = 8  # regions of at most this many pixels are not cut further (measured: 4-32 cost the same)
+REFINE_TOL = 1e-8  # mixed_precision: last correction <= this * max(depth) (1e-6 m at 100 m)
+REFINE_MAXITER = 10  # mixed_precision: refinement steps before falling back (3 are used on KITTI frames)
 
 
-def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "nested_dissection") -> np.ndarray:
+def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "mixed_precision",
+                            tol: float = REFINE_TOL, maxiter: int = REFINE_MAXITER) -> np.ndarray:
     """Inpaint a sparse depth map guided by its image (NYU v2 toolbox colorization).
 
     Args:
         rgb: (H, W, 3) float image in [0, 1] (numpy array or tensor).
         depth: (H, W) depth, 0 = missing; known values positive and finite.
         alpha: weight of the known values (the toolbox's 1: known pixels move a little towards their neighbours).
-        solver: ``"nested_dissection"`` (fast direct solve) or ``"spsolve"`` (SciPy's default direct solve).
+        solver: ``"mixed_precision"`` (float32 LU + float64 refinement, fastest), ``"nested_dissection"``
+            (float64 LU) or ``"spsolve"`` (SciPy's default direct solve); see the module docstring.
+        tol: ``mixed_precision`` only: stop refining when the last correction is at most ``tol * max(depth)``
+            at every pixel.
+        maxiter: ``mixed_precision`` only: refinement steps allowed; if ``tol`` is not reached, a
+            ``RuntimeWarning`` is issued and the float64 ``nested_dissection`` solve is returned instead.
 
     Returns:
         (H, W) float64 dense depth, in the units of ``depth``.
@@ -74,11 +104,20 @@ def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "neste
         raise ValueError(f"alpha must be a positive number, got {alpha!r}")
     if solver not in INPAINT_SOLVERS:
         raise ValueError(f"solver must be one of {', '.join(INPAINT_SOLVERS)}, got {solver!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or not 0 <= tol < math.inf:
+        raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+    if isinstance(maxiter, bool) or not isinstance(maxiter, (int, np.integer)) or maxiter < 0:
+        raise ValueError(f"maxiter must be an integer >= 0, got {maxiter!r}")
     known = depth > 0
     scale = float(depth.max())
     A = colorization_system(rgb, known, alpha)
     b = (alpha * known * (depth / scale)).ravel()
-    x = _solve_nested_dissection(A, b, depth.shape) if solver == "nested_dissection" else spla.spsolve(A.tocsc(), b)
+    if solver == "mixed_precision":
+        x = _solve_mixed_precision(A, b, depth.shape, float(tol), int(maxiter))
+    elif solver == "nested_dissection":
+        x = _solve_nested_dissection(A, b, depth.shape)
+    else:
+        x = spla.spsolve(A.tocsc(), b)
     return x.reshape(depth.shape) * scale
 
 
@@ -149,11 +188,49 @@ def _nested_dissection_order(height: int, width: int, leaf: int) -> np.ndarray:
 def _solve_nested_dissection(A: sp.csr_matrix, b: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Solve A x = b by LU in nested-dissection order, diagonal pivots only (A is diagonally dominant)."""
     order = _nested_dissection_order(shape[0], shape[1], _ND_LEAF)
-    A_nd = A[order][:, order].tocsc()
-    lu = spla.splu(A_nd, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     x = np.empty_like(b)
-    x[order] = lu.solve(b[order])
+    x[order] = _splu_no_pivoting(A[order][:, order].tocsc()).solve(b[order])
     return x
+
+
+def _solve_mixed_precision(A: sp.csr_matrix, b: np.ndarray, shape: tuple[int, int], tol: float,
+                           maxiter: int) -> np.ndarray:
+    """Solve A x = b with a float32 nested-dissection LU and float64 iterative refinement (b, x: max ~1).
+
+    Falls back to the float64 LU, with a RuntimeWarning, when the refinement does not reach ``tol``.
+    """
+    order = _nested_dissection_order(shape[0], shape[1], _ND_LEAF)
+    A_nd = A[order][:, order].tocsc()
+    b_nd = b[order]
+    why = f"did not reach tol={tol:g} in maxiter={maxiter} steps"
+    try:
+        lu = _splu_no_pivoting(A_nd.astype(np.float32))
+    except RuntimeError as err:  # a zero pivot in float32: possible only for a nearly singular system
+        lu, why = None, f"float32 factorisation failed ({err})"
+    if lu is not None:
+        x = lu.solve(b_nd.astype(np.float32)).astype(np.float64)
+        previous = math.inf
+        for step in range(1, maxiter + 1):
+            dx = lu.solve((b_nd - A_nd @ x).astype(np.float32)).astype(np.float64)
+            x += dx
+            size = float(np.abs(dx).max())
+            if size <= tol:
+                out = np.empty_like(b)
+                out[order] = x
+                return out
+            if not size < 0.5 * previous:  # also NaN / inf
+                why = f"correction {size:.1e} at step {step} after {previous:.1e}: not converging"
+                break
+            previous = size
+    warnings.warn(f"fill_depth_colorization: mixed-precision refinement {why}; "
+                  "falling back to the float64 direct solve", RuntimeWarning, stacklevel=3)
+    out = np.empty_like(b)
+    out[order] = _splu_no_pivoting(A_nd).solve(b_nd)
+    return out
+
+
+def _splu_no_pivoting(A_csc: sp.csc_matrix):
+    return spla.splu(A_csc, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
 
 
 def _check_inputs(rgb, depth) -> tuple[np.ndarray, np.ndarray]:
