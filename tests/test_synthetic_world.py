@@ -129,3 +129,80 @@ def test_bad_arguments():
         SyntheticWorld(key=(-1,))
     with pytest.raises(ValueError, match="z_range"):
         SyntheticWorld(key=0, z_range=(10.0, 5.0))
+
+
+def test_render_matches_the_reference_pipeline(world):
+    """``SyntheticWorld.render`` (hits sorted by shader, one noise batch per view) gives bit for bit what the
+    straightforward pipeline of ``render.render`` gives (per-material shaders, noise evaluated call by call)."""
+    from selfsup_geo.data.synthetic import BASELINE
+    from selfsup_geo.data.synthetic.render import render
+
+    left_to_right = np.eye(4)
+    left_to_right[0, 3] = -BASELINE
+    for T in (world.camera_pose(0), world.camera_pose(-1)):
+        for pose in (T, left_to_right @ T):
+            fast = world.render(pose, K, H, W)
+            reference = render(world.primitives, world.layout.sun, world.layout.ambient, pose, K, H, W)
+            for name, a, b in zip(fast._fields, fast, reference):
+                assert a.dtype == b.dtype and np.array_equal(a, b), name
+
+
+def test_occlusion_culling_is_exact(world, monkeypatch):
+    """Skipping the pixels where a primitive's bounding box is behind the depth buffer changes no hit."""
+    from selfsup_geo.data.synthetic import raycast
+
+    T = world.camera_pose(0)
+    culled = raycast.cast_image(world.primitives, T, K, H, W)
+    monkeypatch.setattr(raycast, "_CULL_MARGIN", 0.0)  # every pixel kept
+    full = raycast.cast_image(world.primitives, T, K, H, W)
+    for a, b in zip(culled, full):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_noise_batch_matches_the_plain_formula():
+    """The batched fractal noise (all requests together, each octave on a prefix of the hits sorted by how many
+    octaves reach them) is bit for bit the plain per-octave formula of ``fbm``'s docstring."""
+    from selfsup_geo.data.synthetic.textures import Fbm, NoiseBatch, octave_fade, value_noise
+
+    def plain(u, v, footprint, seed, wavelength, octaves, gain=0.6):
+        total, amp, lam, norm = np.zeros(len(u), np.float32), 1.0, wavelength, 0.0
+        for k in range(octaves):
+            w = amp * octave_fade(lam, footprint)
+            on = w > 0
+            if on.any():
+                seed_on = seed[on] if np.ndim(seed) else seed
+                n = value_noise(u[on] / lam + 17.3 * k, v[on] / lam - 5.1 * k, seed_on)
+                total[on] += w[on] * (2.0 * n - 1.0)
+            norm += amp
+            amp, lam = amp * gain, lam / 2.0
+        return total / norm
+
+    rng = np.random.default_rng(0)
+    n = 3000
+    u, v = ((rng.random((2, n)) - 0.5) * 200).astype(np.float32)
+    footprint = (rng.random(n) ** 3).astype(np.float32)
+    seeds = rng.integers(0, 1 << 24, n)
+    requests = [
+        Fbm(u, v, footprint, seeds, 1.5, 5),
+        Fbm(u[:700], v[:700], footprint[:700], 11, 0.8, 4),
+        Fbm(v[5:], u[5:], footprint[5:], seeds[5:] + 3, 4.0, 2),
+        Fbm(u[:0], v[:0], footprint[:0], 1, 3.0, 3),
+    ]
+    batch = NoiseBatch()
+    handles = [batch.add(r) for r in requests]
+    values = batch.run()
+    for r, h in zip(requests, handles):
+        expected = plain(*r)
+        assert values[h].dtype == np.float32 and np.array_equal(values[h], expected)
+
+
+def test_scene_draws_match_numpy():
+    """The scene generator's cheap uniform draws are numpy's ``Generator.uniform``, value for value."""
+    from selfsup_geo.data.synthetic.scene import _jitter, _uniform
+
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    for low, high in ((0.0, 12.0), (-25, 25), (0.8, 1.4), (6.0, 11.5)):
+        assert _uniform(a, low, high) == b.uniform(low, high)
+    colour = np.array([0.9, 0.5, 0.99])
+    expected = np.clip(colour * b.uniform(1 - 0.06, 1 + 0.06, 3), 0.0, 1.0)  # the generator's former code
+    np.testing.assert_array_equal(_jitter(a, colour, 0.06), expected)

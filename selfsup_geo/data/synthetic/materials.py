@@ -1,151 +1,276 @@
 """Albedo shaders, one per material: functions of the world point, surface frame and pixel footprint only.
 
-Each shader takes the hits of one material: ``pts`` (N,3) world points, ``face`` (N,) (box faces: 2 * axis +
-(normal > 0), so 2 is a top face), ``uv`` (N,2) surface coordinates in metres (vertical faces: along the face,
-height above the road), ``fp`` (N,) pixel footprint (metres) and ``p`` (N or 1, NUM_PARAMS) parameters (see
-``scene``; one row broadcasts when all hits share a primitive), and returns the albedo (N,3), about [0, 1].
+A shader takes the ``Hits`` of one material (one facade style for facades): ``pts`` (N,3) world points, ``face``
+(N,) (box faces: 2 * axis + (normal > 0), so 2 is a top face), ``uv`` (N,2) surface coordinates in metres (vertical
+faces: along the face, height above the road), ``fp`` (N,) pixel footprint (metres) and ``p`` the primitives'
+parameters (``Params``, see ``scene``; scalars when all hits share a primitive).
+
+Shaders are generators: they yield the fractal-noise requests (``Fbm``) they need, receive the values and return
+the albedo channel-major, (3,N), about [0, 1] (numpy broadcasts (3,N) by (N,) in long inner loops; (N,3) by (N,1)
+runs in loops of 3, some 20x slower). ``shade_groups`` runs the shaders of a whole view together, so that all their
+noise is evaluated in one ``NoiseBatch``. ``SHADERS`` wraps them as plain functions of (pts, face, uv, fp, p) with
+``p`` (N or 1, NUM_PARAMS) rows, returning (N,3), for ``render.render``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from . import scene as S
-from .textures import fbm, filtered_box, filtered_pulse, hash2, mix, value_noise
+from .textures import Fbm, NoiseBatch, filtered_box, filtered_pulse, hash2, value_noise
 
-_WHITE_PAINT = np.array([0.82, 0.82, 0.8], np.float32)
-_MORTAR = np.array([0.7, 0.68, 0.64], np.float32)
-_TYRE = np.array([0.05, 0.05, 0.05], np.float32)
-_ROOF = np.array([0.3, 0.29, 0.28], np.float32)
+# Colours as (3, 1) columns: shaders work channel-major, (3, N), which keeps numpy's inner loops long.
+_WHITE_PAINT = np.array([0.82, 0.82, 0.8], np.float32)[:, None]
+_MORTAR = np.array([0.7, 0.68, 0.64], np.float32)[:, None]
+_TYRE = np.array([0.05, 0.05, 0.05], np.float32)[:, None]
+_ROOF = np.array([0.3, 0.29, 0.28], np.float32)[:, None]
 
 Shader = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def _seed(p: np.ndarray) -> np.ndarray:
-    return p[:, 6].astype(np.int64)
+class Params:
+    """Parameters of the primitives hit by a group of N hits (rows of ``scene``'s (M, NUM_PARAMS) float32 table).
+
+    ``col(j)``: parameter j per hit, (N,), or one float32 scalar when all hits share a primitive; ``rgb(j)``:
+    parameters j..j+2 as a colour, (3, N) or (3, 1); ``seed(offset)``: the texture seed (int64) plus ``offset``.
+    """
+
+    def __init__(self, table_t: np.ndarray, prim: np.ndarray) -> None:
+        """``table_t``: the parameter table transposed, (NUM_PARAMS, M); ``prim``: primitive index per hit."""
+        self.single = len(prim) > 0 and bool(np.all(prim == prim[0]))
+        self.table_t, self.prim, self._cache = table_t, prim, {}
+        self.row = table_t[:, prim[0]] if self.single else None
+
+    @staticmethod
+    def from_rows(p: np.ndarray) -> Params:
+        """From an (N or 1, NUM_PARAMS) array of rows (one row: shared by all hits)."""
+        p = np.asarray(p, np.float32)
+        return Params(np.ascontiguousarray(p.T), np.arange(len(p)))
+
+    def col(self, j: int):
+        if self.single:
+            return self.row[j]
+        if j not in self._cache:
+            self._cache[j] = self.table_t[j].take(self.prim)
+        return self._cache[j]
+
+    def rgb(self, j: int, at: np.ndarray | None = None) -> np.ndarray:
+        """Parameters j..j+2 per hit, (3, N), or of the hits ``at`` (indices) only, (3, len(at))."""
+        if self.single:
+            return self.row[j : j + 3, None]
+        if at is not None:
+            return self.table_t[j : j + 3].take(self.prim[at], axis=1)
+        key = ("rgb", j)
+        if key not in self._cache:
+            self._cache[key] = self.table_t[j : j + 3].take(self.prim, axis=1)
+        return self._cache[key]
+
+    def seed(self, offset: int = 0):
+        return self.col(6).astype(np.int64) + offset
+
+
+class Hits(NamedTuple):
+    """The hits of one material (or one facade style) in a view, see the module docstring; ``p`` is ``Params``."""
+
+    pts: np.ndarray
+    face: np.ndarray
+    uv: np.ndarray
+    fp: np.ndarray
+    p: Params
+
+
+ShaderGen = Generator[Sequence[Fbm], Sequence[np.ndarray], np.ndarray]
+
+
+def mix(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Linear blend of channel-major colours ``a, b`` ((3,N) or (3,1)) by ``t`` (N,): a + (b - a) t, (3,N)."""
+    out = b - a
+    out = out * t if out.shape[1] != len(t) else np.multiply(out, t, out=out)
+    out += a
+    return out
 
 
 def _top(face: np.ndarray) -> np.ndarray:
     return (face == 2) | (face == 3)
 
 
-def road(pts, face, uv, fp, p):
+def road(h: Hits) -> ShaderGen:
     """Asphalt with multi-octave grain, large uniform patches (fresh asphalt) and lane markings."""
-    x, z, seed = uv[:, 0], uv[:, 1], _seed(p)
-    grain = fbm(x, z, fp, seed, wavelength=1.5, octaves=5)
+    x, z, fp, p = h.uv[:, 0], h.uv[:, 1], h.fp, h.p
+    seed = p.seed()
+    (grain,) = yield (Fbm(x, z, fp, seed, wavelength=1.5, octaves=5),)
     # Patch mask: very low-frequency noise thresholded with a soft (metres wide) edge.
-    patch = np.clip((value_noise(x / 16.0, z / 16.0, seed + 1) - (1.0 - p[:, 9])) / 0.08, 0.0, 1.0)
-    amp = p[:, 10] * (1.0 - 0.95 * patch)
-    colour = mix(p[:, 0:3], p[:, 3:6], patch) * (1.0 + amp * grain)[:, None]
+    patch = value_noise(x / 16.0, z / 16.0, seed + 1)
+    patch -= 1.0 - p.col(9)
+    patch /= 0.08
+    np.clip(patch, 0.0, 1.0, out=patch)
+    amp = p.col(10) * (1.0 - 0.95 * patch)
+    colour = mix(p.rgb(0), p.rgb(3), patch)
+    amp *= grain
+    amp += 1.0
+    colour *= amp
     centre = filtered_box(x, -0.06, 0.06, fp)
-    centre = np.where(p[:, 7] > 0, centre * filtered_pulse(z, 9.0, 3.0, fp), centre)
-    edge = filtered_box(np.abs(x) - p[:, 8], -0.075, 0.075, fp)
-    return mix(colour, _WHITE_PAINT, 0.9 * np.maximum(centre, edge))
+    if not p.single:
+        centre = np.where(p.col(7) > 0, centre * filtered_pulse(z, 9.0, 3.0, fp), centre)
+    elif p.col(7) > 0:  # dashed centre line
+        centre *= filtered_pulse(z, 9.0, 3.0, fp)
+    edge = filtered_box(np.abs(x) - p.col(8), -0.075, 0.075, fp)
+    np.maximum(centre, edge, out=centre)
+    centre *= 0.9
+    return mix(colour, _WHITE_PAINT, centre)
 
 
-def pavement(pts, face, uv, fp, p):
+def pavement(h: Hits) -> ShaderGen:
     """Paving slabs with grout lines and a kerb-stone strip on top; kerb stone on the sides."""
-    x, z, size = pts[:, 0], pts[:, 2], p[:, 8]
-    tone = p[:, 0:3] * (1.0 + 0.5 * fbm(x, z, fp, _seed(p), wavelength=1.6, octaves=5))[:, None]
+    x, z, fp, p = h.pts[:, 0], h.pts[:, 2], h.fp, h.p
+    size, top = p.col(8), _top(h.face)
+    kerb_strip = filtered_box(np.abs(x) - p.col(7), 0.0, 0.2, fp)
+    # Kerb stone is seen on the sides and along the strip: elsewhere on top it is mixed in with weight 0 (exactly
+    # the slab colour whatever it is), so its noise is only evaluated where it shows.
+    kerb_px = np.flatnonzero(~top | (kerb_strip > 0))
+    seed = p.seed()
+    seed_k = seed[kerb_px] if np.ndim(seed) else seed
+    tone_n, kerb_n = yield (
+        Fbm(x, z, fp, seed, wavelength=1.6, octaves=5),
+        Fbm(h.uv[kerb_px, 0], h.uv[kerb_px, 1], fp[kerb_px], seed_k + 7, wavelength=0.5, octaves=3),
+    )
+    tone_n *= 0.5
+    tone_n += 1.0
+    tone = p.rgb(0) * tone_n
     grout = 1.0 - (1.0 - filtered_pulse(x, size, 0.02, fp)) * (1.0 - filtered_pulse(z, size, 0.02, fp))
-    top = mix(tone, 0.7 * tone, grout)
-    kerb_strip = filtered_box(np.abs(x) - p[:, 7], 0.0, 0.2, fp)
-    kerb = (
-        p[:, 3:6]
-        * (1.0 + 0.4 * fbm(uv[:, 0], uv[:, 1], fp, _seed(p) + 7, wavelength=0.5, octaves=3))[:, None]
-    )
-    top = mix(top, kerb, kerb_strip)
-    return np.where(_top(face)[:, None], top, kerb)
+    slab = mix(tone, 0.7 * tone, grout)
+    k = np.zeros(len(x), np.float32)
+    k[kerb_px] = 0.4 * kerb_n
+    k += 1.0
+    kerb = p.rgb(3) * k
+    slab = mix(slab, kerb, kerb_strip)
+    return np.where(top, slab, kerb)
 
 
-def facade(pts, face, uv, fp, p):
+def _facade(style: int) -> Callable[[Hits], ShaderGen]:
     """Plaster, brick or concrete-panel walls with a grid of windows (one glass tone per window); grey roofs."""
-    u, h = uv[:, 0], uv[:, 1]
-    p = np.broadcast_to(p, (len(u), p.shape[1]))
-    seed = _seed(p)
-    wall = np.empty((len(u), 3), np.float32)
-    for style in np.unique(p[:, 7]):
-        s = np.nonzero(p[:, 7] == style)[0]
-        wall[s] = _WALLS[int(style)](u[s], h[s], fp[s], seed[s], p[s, 0:3])
-    pu, pv, fu, fv, height = p[:, 8], p[:, 9], p[:, 10], p[:, 11], p[:, 12]
-    win = (
-        filtered_pulse(u, pu, fu * pu, fp)
-        * filtered_pulse(h - 0.8, pv, fv * pv, fp)
-        * filtered_box(h, 1.0, height - 0.6, fp)
-    )
-    w = np.flatnonzero(win > 0)  # glass: a tone per window plus a smooth sweep of reflections
-    pw = p[w]
-    cell = hash2(
-        np.floor(u[w] / pw[:, 8]).astype(np.int64), np.floor(h[w] / pw[:, 9]).astype(np.int64), seed[w]
-    )
-    sweep = fbm(u[w], h[w], fp[w], seed[w] + 3, wavelength=4.0, octaves=2)
-    wall[w] = mix(wall[w], pw[:, 3:6] * (0.75 + 0.5 * cell + 0.4 * sweep)[:, None], win[w])
-    return np.where(_top(face)[:, None], _ROOF, wall)
 
-
-def _plaster(u, h, fp, seed, colour):
-    return colour * (1.0 + 0.3 * fbm(u, h, fp, seed, wavelength=3.0, octaves=4))[:, None]
-
-
-def _bricks(u, h, fp, seed, colour):
-    row_shift = 0.12 * (np.floor(h / 0.075) % 2)
-    mortar = 1.0 - (1.0 - filtered_pulse(h, 0.075, 0.012, fp)) * (
-        1.0 - filtered_pulse(u + row_shift, 0.24, 0.012, fp)
-    )
-    tone = colour * (1.0 + 0.6 * fbm(u, h, fp, seed, wavelength=1.0, octaves=4))[:, None]
-    return mix(tone, _MORTAR, 0.8 * mortar)
-
-
-def _panels(u, h, fp, seed, colour):
-    grooves = np.maximum(filtered_pulse(u, 1.5, 0.03, fp), filtered_pulse(h, 1.5, 0.03, fp))
-    return (
-        colour
-        * ((1.0 + 0.5 * fbm(u, h, fp, seed, wavelength=1.5, octaves=4)) * (1.0 - 0.35 * grooves))[:, None]
-    )
-
-
-_WALLS = (_plaster, _bricks, _panels)  # indexed by the FACADE style parameter
-
-
-def car(pts, face, uv, fp, p):
-    """Painted body with a dark band at wheel height."""
-    band = filtered_box(uv[:, 1], -1.0, 0.32, fp)
-    return np.where(_top(face)[:, None], p[:, 0:3], mix(p[:, 0:3], _TYRE, np.where(_top(face), 0.0, band)))
-
-
-def cabin(pts, face, uv, fp, p):
-    """Glass all round with three pillars along each side; painted roof."""
-    lc = p[:, 7]
-    pillars = filtered_pulse(uv[:, 0] + 0.5 * lc + 0.05, 0.5 * lc, 0.1, fp)
-    return np.where(_top(face)[:, None], p[:, 3:6], mix(p[:, 0:3], p[:, 3:6], pillars))
-
-
-def _grain(amount: float, wavelength: float, octaves: int) -> Shader:
-    def shade(pts, face, uv, fp, p):
-        n = fbm(uv[:, 0], uv[:, 1], fp, _seed(p), wavelength=wavelength, octaves=octaves)
-        return p[:, 0:3] * (1.0 + amount * n)[:, None]
+    def shade(h: Hits) -> ShaderGen:
+        u, hh, fp, p = h.uv[:, 0], h.uv[:, 1], h.fp, h.p
+        seed = p.seed()
+        pu, pv, fu, fv, height = p.col(8), p.col(9), p.col(10), p.col(11), p.col(12)
+        win = filtered_pulse(u, pu, fu * pu, fp)
+        win *= filtered_pulse(hh - 0.8, pv, fv * pv, fp)
+        win *= filtered_box(hh, 1.0, height - 0.6, fp)
+        w = np.flatnonzero(win > 0)  # glass: a tone per window plus a smooth sweep of reflections
+        at_w = (lambda a: a[w]) if not p.single else (lambda a: a)
+        seed_w = at_w(seed)
+        wavelength, octaves = _WALL_NOISE[style]
+        noise, sweep = yield (
+            Fbm(u, hh, fp, seed, wavelength=wavelength, octaves=octaves),
+            Fbm(u[w], hh[w], fp[w], seed_w + 3, wavelength=4.0, octaves=2),
+        )
+        wall = _WALLS[style](u, hh, fp, noise, p.rgb(0))
+        cell = hash2(
+            np.floor(u[w] / at_w(pu)).astype(np.int64), np.floor(hh[w] / at_w(pv)).astype(np.int64), seed_w
+        )
+        cell *= 0.5
+        cell += 0.75
+        cell += 0.4 * sweep
+        glass, weight = p.rgb(3, at=w), win[w]
+        for i in range(3):  # mix(wall, glass * cell, win) on the window hits, row by row (1-D gathers)
+            row = wall[i]
+            tone = glass[i] * cell
+            under = row[w]
+            tone -= under
+            tone *= weight
+            tone += under
+            row[w] = tone
+        roof = np.flatnonzero(_top(h.face))  # np.where(top, _ROOF, wall), in place: roofs are rarely seen
+        if len(roof):
+            wall[:, roof] = _ROOF
+        return wall
 
     return shade
 
 
-def sign(pts, face, uv, fp, p):
+def _plaster(u, h, fp, noise, colour):
+    noise *= 0.3
+    noise += 1.0
+    return colour * noise
+
+
+def _bricks(u, h, fp, noise, colour):
+    row_shift = 0.12 * (np.floor(h / 0.075) % 2)
+    mortar = 1.0 - (1.0 - filtered_pulse(h, 0.075, 0.012, fp)) * (
+        1.0 - filtered_pulse(u + row_shift, 0.24, 0.012, fp)
+    )
+    noise *= 0.6
+    noise += 1.0
+    mortar *= 0.8
+    return mix(colour * noise, _MORTAR, mortar)
+
+
+def _panels(u, h, fp, noise, colour):
+    grooves = np.maximum(filtered_pulse(u, 1.5, 0.03, fp), filtered_pulse(h, 1.5, 0.03, fp))
+    noise *= 0.5
+    noise += 1.0
+    noise *= 1.0 - 0.35 * grooves
+    return colour * noise
+
+
+_WALLS = (_plaster, _bricks, _panels)  # indexed by the FACADE style parameter
+_WALL_NOISE = ((3.0, 4), (1.0, 4), (1.5, 4))  # (wavelength, octaves) of each style's wall noise
+FACADE_STYLES = len(_WALLS)
+
+
+def car(h: Hits) -> ShaderGen:
+    """Painted body with a dark band at wheel height."""
+    p, top = h.p, _top(h.face)
+    band = filtered_box(h.uv[:, 1], -1.0, 0.32, h.fp)
+    band[top] = 0.0
+    return np.where(top, p.rgb(0), mix(p.rgb(0), _TYRE, band))
+    yield  # a generator without noise requests
+
+
+def cabin(h: Hits) -> ShaderGen:
+    """Glass all round with three pillars along each side; painted roof."""
+    p = h.p
+    lc = p.col(7)
+    pillars = filtered_pulse(h.uv[:, 0] + 0.5 * lc + 0.05, 0.5 * lc, 0.1, h.fp)
+    return np.where(_top(h.face), p.rgb(3), mix(p.rgb(0), p.rgb(3), pillars))
+    yield
+
+
+def _grain(amount: float, wavelength: float, octaves: int) -> Callable[[Hits], ShaderGen]:
+    def shade(h: Hits) -> ShaderGen:
+        (n,) = yield (Fbm(h.uv[:, 0], h.uv[:, 1], h.fp, h.p.seed(), wavelength=wavelength, octaves=octaves),)
+        n *= amount
+        n += 1.0
+        return h.p.rgb(0) * n
+
+    return shade
+
+
+def sign(h: Hits) -> ShaderGen:
     """Uniform board colour on its faces, grey rim."""
-    return np.where(((face == 4) | (face == 5))[:, None], p[:, 0:3], p[:, 3:6])
+    return np.where((h.face == 4) | (h.face == 5), h.p.rgb(0), h.p.rgb(3))
+    yield
 
 
-def foliage(pts, face, uv, fp, p):
+def foliage(h: Hits) -> ShaderGen:
     """High-contrast leafy noise; two projections so it varies over curved canopies in every direction."""
-    seed = _seed(p)
-    n = fbm(pts[:, 0], pts[:, 1], fp, seed, 0.8, 4) + fbm(pts[:, 2], pts[:, 1] + 31.0, fp, seed + 1, 0.8, 4)
-    return p[:, 0:3] * (1.0 + 1.0 * n)[:, None]
+    pts, fp, seed = h.pts, h.fp, h.p.seed()
+    a, b = yield (
+        Fbm(pts[:, 0], pts[:, 1], fp, seed, 0.8, 4),
+        Fbm(pts[:, 2], pts[:, 1] + 31.0, fp, seed + 1, 0.8, 4),
+    )
+    a += b
+    a += 1.0  # 1 + 1.0 * n
+    return h.p.rgb(0) * a
 
 
-SHADERS: dict[int, Shader] = {
+SHADER_GENERATORS: dict[int, Callable[[Hits], ShaderGen]] = {
     S.ROAD: road,
     S.PAVEMENT: pavement,
-    S.FACADE: facade,
     S.CAR: car,
     S.CABIN: cabin,
     S.METAL: _grain(0.3, 0.5, 3),
@@ -154,3 +279,65 @@ SHADERS: dict[int, Shader] = {
     S.FOLIAGE: foliage,
     S.STONE: _grain(0.6, 0.6, 4),
 }
+FACADE_GENERATORS = tuple(_facade(style) for style in range(FACADE_STYLES))
+
+
+def shade_groups(jobs: Sequence[tuple[Callable[[Hits], ShaderGen], Hits]], batch_extra: Sequence[Fbm] = ()):
+    """Run shaders together: ``jobs`` (shader, hits) -> (albedos (3,N) in order, values of ``batch_extra``).
+
+    All noise requests of all shaders (and ``batch_extra``) are evaluated in one ``NoiseBatch`` per round.
+    """
+    results: list[np.ndarray | None] = [None] * len(jobs)
+    pending = []
+    for i, (shader, hits) in enumerate(jobs):
+        gen = shader(hits)
+        try:
+            pending.append((i, gen, next(gen)))
+        except StopIteration as stop:
+            results[i] = stop.value
+    extra: list[np.ndarray] = []
+    first = True
+    while pending or first:
+        batch = NoiseBatch()
+        handles = [[batch.add(r) for r in requests] for _, _, requests in pending]
+        extra_handles = [batch.add(r) for r in batch_extra] if first else []
+        values = batch.run()
+        if first:
+            extra, first = [values[h] for h in extra_handles], False
+        still = []
+        for (i, gen, _), hs in zip(pending, handles):
+            try:
+                still.append((i, gen, gen.send([values[h] for h in hs])))
+            except StopIteration as stop:
+                results[i] = stop.value
+        pending = still
+    return results, extra
+
+
+def _as_function(shader: Callable[[Hits], ShaderGen]) -> Shader:
+    def shade(pts, face, uv, fp, p):
+        hits = Hits(pts, face, uv, fp, Params.from_rows(p))
+        return shade_groups([(shader, hits)])[0][0].T
+
+    shade.__doc__ = shader.__doc__
+    return shade
+
+
+def facade(pts, face, uv, fp, p):
+    """Plaster, brick or concrete-panel walls with a grid of windows (one glass tone per window); grey roofs."""
+    p = np.broadcast_to(p, (len(uv), p.shape[1]))
+    out = np.empty((len(uv), 3), np.float32)
+    jobs, sels = [], []
+    for style in np.unique(p[:, 7]):
+        s = np.nonzero(p[:, 7] == style)[0]
+        jobs.append(
+            (FACADE_GENERATORS[int(style)], Hits(pts[s], face[s], uv[s], fp[s], Params.from_rows(p[s])))
+        )
+        sels.append(s)
+    for s, albedo in zip(sels, shade_groups(jobs)[0]):
+        out[s] = albedo.T
+    return out
+
+
+SHADERS: dict[int, Shader] = {m: _as_function(g) for m, g in SHADER_GENERATORS.items()}
+SHADERS[S.FACADE] = facade

@@ -114,10 +114,10 @@ class _Builder:
     def __init__(self) -> None:
         self.rows: list[tuple] = []
 
-    def add(self, kind: int, center, half, yaw: float, material: int, params: np.ndarray) -> None:
+    def add(self, kind: int, center, half, yaw: float, material: int, params) -> None:
         self.rows.append((kind, center, half, yaw, material, params))
 
-    def box(self, center, half, yaw: float, material: int, params: np.ndarray) -> None:
+    def box(self, center, half, yaw: float, material: int, params) -> None:
         self.add(BOX, center, half, yaw, material, params)
 
     def build(self) -> Primitives:
@@ -133,15 +133,22 @@ class _Builder:
         )  # fmt: skip
 
 
-def _params(rng: np.random.Generator, a, b=(0.0, 0.0, 0.0), *scalars: float) -> np.ndarray:
-    p = np.zeros(NUM_PARAMS)
-    p[0:3], p[3:6], p[6] = a, b, rng.integers(1 << 24)
-    p[7 : 7 + len(scalars)] = scalars
-    return p
+def _uniform(rng: np.random.Generator, low: float, high: float) -> float:
+    """``rng.uniform(low, high)``: the same value from the same draw (numpy computes low + (high - low) * u with
+    u = ``rng.random()``), at a third of the cost of the call (a block makes hundreds)."""
+    return low + (high - low) * rng.random()
+
+
+def _params(rng: np.random.Generator, a, b=(0.0, 0.0, 0.0), *scalars: float) -> list:
+    """A parameter row (NUM_PARAMS values; a list: ``_Builder.build`` packs the rows into one float32 array)."""
+    p = [*a, *b, rng.integers(1 << 24), *scalars]
+    return p + [0.0] * (NUM_PARAMS - len(p))
 
 
 def _jitter(rng: np.random.Generator, colour: np.ndarray, amount: float = 0.06) -> np.ndarray:
-    return np.clip(colour * rng.uniform(1 - amount, 1 + amount, 3), 0.0, 1.0)
+    # np.minimum / np.maximum: the values of np.clip without its Python-level overhead (a scene makes hundreds).
+    low, high = 1 - amount, 1 + amount  # rng.uniform(low, high, 3), as in ``_uniform``
+    return np.minimum(np.maximum(colour * (low + (high - low) * rng.random(3)), 0.0), 1.0)
 
 
 def street_base(layout: StreetLayout) -> Primitives:
@@ -166,20 +173,20 @@ def generate_block(layout: StreetLayout, key: Sequence[int], block: int) -> Prim
         pav_edge = layout.road_half_width + layout.pavement[i]
         setback = _building(b, rng, layout, side, z0, pav_edge, 0.0)
         if rng.random() < 0.5:
-            _building(b, rng, layout, side, z0, pav_edge, setback + rng.uniform(8.0, 20.0))
+            _building(b, rng, layout, side, z0, pav_edge, setback + _uniform(rng, 8.0, 20.0))
         if rng.random() < 0.4:
-            _tree(b, rng, layout, side, z0 + rng.uniform(0, BLOCK_LENGTH))
+            _tree(b, rng, layout, side, z0 + _uniform(rng, 0, BLOCK_LENGTH))
         if rng.random() < 0.4:
-            _pole(b, rng, layout, side, z0 + rng.uniform(0, BLOCK_LENGTH))
+            _pole(b, rng, layout, side, z0 + _uniform(rng, 0, BLOCK_LENGTH))
         if layout.parking[i]:
             for slot in range(2):
                 if rng.random() < 0.55:
-                    x = side * (layout.road_half_width - 1.1 + rng.uniform(-0.1, 0.1))
-                    _car(b, rng, x, z0 + (slot + 0.5) * BLOCK_LENGTH / 2 + rng.uniform(-0.8, 0.8))
-    oncoming = layout.lane_x - rng.uniform(3.1, 3.4)
+                    x = side * (layout.road_half_width - 1.1 + _uniform(rng, -0.1, 0.1))
+                    _car(b, rng, x, z0 + (slot + 0.5) * BLOCK_LENGTH / 2 + _uniform(rng, -0.8, 0.8))
+    oncoming = layout.lane_x - _uniform(rng, 3.1, 3.4)
     left_limit = -layout.road_half_width + (2.2 if layout.parking[0] else 0.0)
     if oncoming - 1.0 > left_limit and rng.random() < 0.3:
-        _car(b, rng, oncoming, z0 + rng.uniform(0, BLOCK_LENGTH))
+        _car(b, rng, oncoming, z0 + _uniform(rng, 0, BLOCK_LENGTH))
     return b.build()
 
 
@@ -194,14 +201,14 @@ def _building(
     if not behind and rng.random() < 0.15:
         return 0.0
     if not behind:
-        setback = 0.0 if rng.random() < 0.5 else rng.uniform(0.5, 5.0)
-    length = rng.uniform(6.0, BLOCK_LENGTH - 0.5) * (1.4 if behind else 1.0)
-    depth, height = rng.uniform(8.0, 14.0), rng.uniform(5.0, 22.0) * (1.3 if behind else 1.0)
+        setback = 0.0 if rng.random() < 0.5 else _uniform(rng, 0.5, 5.0)
+    length = _uniform(rng, 6.0, BLOCK_LENGTH - 0.5) * (1.4 if behind else 1.0)
+    depth, height = _uniform(rng, 8.0, 14.0), _uniform(rng, 5.0, 22.0) * (1.3 if behind else 1.0)
     if behind or rng.random() < 0.55:  # slanted facades, not only parallel to the street
-        yaw = rng.uniform(-40.0, 40.0) * _DEG
+        yaw = _uniform(rng, -40.0, 40.0) * _DEG
     else:
         yaw = rng.normal(0.0, 2.0) * _DEG
-    zc = z0 + 0.5 * BLOCK_LENGTH + rng.uniform(-0.5, 0.5) * max(BLOCK_LENGTH - length, 0.0)
+    zc = z0 + 0.5 * BLOCK_LENGTH + _uniform(rng, -0.5, 0.5) * max(BLOCK_LENGTH - length, 0.0)
     half = np.array([0.5 * depth, 0.5 * height, 0.5 * length])
     # Push the rotated footprint out until its nearest corner is behind the building line.
     c, s = math.cos(yaw), math.sin(yaw)
@@ -211,27 +218,27 @@ def _building(
     wall = _jitter(
         rng, _BRICKS[rng.integers(len(_BRICKS))] if style == 1 else _WALLS[rng.integers(len(_WALLS))]
     )
-    glass = np.array([0.16, 0.19, 0.24]) * rng.uniform(0.8, 1.4)
+    glass = np.array([0.16, 0.19, 0.24]) * _uniform(rng, 0.8, 1.4)
     has_windows = rng.random() < 0.85  # blank walls: large low-texture areas
     params = _params(
-        rng, wall, glass, style, rng.uniform(1.8, 3.5), rng.uniform(2.8, 3.6),
-        rng.uniform(0.35, 0.6) if has_windows else 0.0, rng.uniform(0.4, 0.6), height,
+        rng, wall, glass, style, _uniform(rng, 1.8, 3.5), _uniform(rng, 2.8, 3.6),
+        _uniform(rng, 0.35, 0.6) if has_windows else 0.0, _uniform(rng, 0.4, 0.6), height,
     )  # fmt: skip
     b.box((xc, -half[1], zc), half, yaw, FACADE, params)
     if not behind and setback > 1.0 and rng.random() < 0.4:
         material = FOLIAGE if rng.random() < 0.6 else STONE
         colour = np.array([0.22, 0.38, 0.16]) if material == FOLIAGE else np.array([0.55, 0.53, 0.5])
-        hh = rng.uniform(0.3, 0.7)
+        hh = _uniform(rng, 0.3, 0.7)
         b.box((side * (pav_edge + 0.3), -layout.kerb_height - hh, zc), (0.25, hh, 0.5 * length), 0.0, material,
               _params(rng, _jitter(rng, colour)))  # fmt: skip
     return setback
 
 
 def _tree(b: _Builder, rng, layout: StreetLayout, side: int, z: float) -> None:
-    x = side * (layout.road_half_width + rng.uniform(0.8, 1.3))
-    trunk_h, r = rng.uniform(2.2, 3.5), rng.uniform(1.3, 2.3)
+    x = side * (layout.road_half_width + _uniform(rng, 0.8, 1.3))
+    trunk_h, r = _uniform(rng, 2.2, 3.5), _uniform(rng, 1.3, 2.3)
     base = -layout.kerb_height
-    b.add(CYLINDER, (x, base - 0.5 * trunk_h, z), (rng.uniform(0.12, 0.2), 0.5 * trunk_h, 0.0), 0.0, BARK,
+    b.add(CYLINDER, (x, base - 0.5 * trunk_h, z), (_uniform(rng, 0.12, 0.2), 0.5 * trunk_h, 0.0), 0.0, BARK,
           _params(rng, _jitter(rng, np.array([0.33, 0.25, 0.18]))))  # fmt: skip
     green = _jitter(rng, np.array([0.25, 0.42, 0.16]), 0.15)
     b.add(SPHERE, (x + side * 0.3, base - trunk_h - 0.7 * r, z), (r, r, r), 0.0, FOLIAGE,
@@ -243,30 +250,30 @@ def _pole(b: _Builder, rng, layout: StreetLayout, side: int, z: float) -> None:
     base = -layout.kerb_height
     metal = _params(rng, _jitter(rng, np.array([0.42, 0.43, 0.45])))
     if rng.random() < 0.5:  # street light with an arm over the road
-        h = rng.uniform(6.0, 8.0)
+        h = _uniform(rng, 6.0, 8.0)
         b.add(CYLINDER, (x, base - 0.5 * h, z), (0.08, 0.5 * h, 0.0), 0.0, METAL, metal)
         b.box((x - side * 0.8, base - h + 0.05, z), (0.8, 0.05, 0.05), 0.0, METAL, metal)
         b.box((x - side * 1.5, base - h + 0.12, z), (0.25, 0.07, 0.12), 0.0, METAL, metal)
     else:  # traffic sign facing the traffic, slightly turned
-        h = rng.uniform(2.2, 2.8)
+        h = _uniform(rng, 2.2, 2.8)
         b.add(CYLINDER, (x, base - 0.5 * h, z), (0.04, 0.5 * h, 0.0), 0.0, METAL, metal)
-        size = rng.uniform(0.3, 0.4)
-        b.box((x, base - h - size, z - 0.06), (size, size, 0.02), rng.uniform(-25, 25) * _DEG, SIGN,
+        size = _uniform(rng, 0.3, 0.4)
+        b.box((x, base - h - size, z - 0.06), (size, size, 0.02), _uniform(rng, -25, 25) * _DEG, SIGN,
               _params(rng, _SIGNS[rng.integers(len(_SIGNS))], (0.9, 0.9, 0.9)))  # fmt: skip
 
 
 def _car(b: _Builder, rng, x: float, z: float) -> None:
     """A car (body + cabin) or a van (tall body), aligned with the street up to a few degrees."""
     yaw = rng.normal(0.0, 2.0) * _DEG
-    length, width = rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9)
+    length, width = _uniform(rng, 3.8, 4.8), _uniform(rng, 1.7, 1.9)
     paint = _jitter(rng, _PAINT[rng.integers(len(_PAINT))], 0.04)
     van = rng.random() < 0.2
-    hb = rng.uniform(1.8, 2.1) if van else rng.uniform(0.8, 0.95)
+    hb = _uniform(rng, 1.8, 2.1) if van else _uniform(rng, 0.8, 0.95)
     b.box((x, -0.5 * hb, z), (0.5 * width, 0.5 * hb, 0.5 * length), yaw, CAR, _params(rng, paint))
     if van:
         return
-    hc, lc = rng.uniform(0.45, 0.6), length * rng.uniform(0.45, 0.6)
-    dz = rng.uniform(-0.1, 0.05) * length
-    glass = np.array([0.12, 0.14, 0.17]) * rng.uniform(0.8, 1.3)
+    hc, lc = _uniform(rng, 0.45, 0.6), length * _uniform(rng, 0.45, 0.6)
+    dz = _uniform(rng, -0.1, 0.05) * length
+    glass = np.array([0.12, 0.14, 0.17]) * _uniform(rng, 0.8, 1.3)
     b.box((x + math.sin(yaw) * dz, -hb - 0.5 * hc, z + math.cos(yaw) * dz), (0.45 * width, 0.5 * hc, 0.5 * lc),
           yaw, CABIN, _params(rng, glass, paint, lc))  # fmt: skip

@@ -8,11 +8,29 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, cast_rays, surface_frame
-from .render import Rendering, render
-from .scene import BLOCK_LENGTH, StreetLayout, generate_block, street_base
+from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits, Params, mix, shade_groups
+from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
+from .render import _CLOUD, _HORIZON, _ZENITH, Rendering
+from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
+from .textures import Fbm
 
 VIEW_DISTANCE = 150.0  # m of street generated ahead of the cameras
+
+
+def _warm_allocator() -> None:
+    """Let malloc keep the memory of freed temporaries instead of handing it back to the system at once.
+
+    A view allocates many per-pixel temporaries of 0.1-1 MB. glibc serves blocks above its mmap threshold (128 KiB
+    at start) with fresh pages and returns freed memory beyond a trim threshold at once, so the next temporaries
+    page-fault again: without this, about 4,500 faults per training sample at 128x416, 17% of its CPU time on the
+    project's VM. Freeing one mmapped block raises both thresholds (glibc adjusts them to its size and twice that),
+    after which temporaries reuse the heap. One 16 MiB block, never touched (no memory used); with another
+    allocator it is just a short-lived allocation.
+    """
+    np.empty(16 << 20, np.uint8)
+
+
+_warm_allocator()
 
 
 class RayHits(NamedTuple):
@@ -76,7 +94,23 @@ class SyntheticWorld:
 
     def render(self, world_to_cam: np.ndarray, K: np.ndarray, height: int, width: int) -> Rendering:
         """Image, z-depth, camera-frame normals and surface ids seen by a camera T_world_to_cam (4,4), K (3,3)."""
-        return render(self.primitives, self.layout.sun, self.layout.ambient, world_to_cam, K, height, width)
+        return _render(self.primitives, self._tables, self.layout.sun, self.layout.ambient, world_to_cam, K,
+                       height, width)  # fmt: skip
+
+    @property
+    def _tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-primitive tables shared by all views: the code of its shader (uint8: kind and material, and the style
+        of a facade) by primitive + 1, and the parameters transposed, (NUM_PARAMS, M)."""
+        if getattr(self, "_shading_tables", None) is None:
+            p = self.primitives
+            style = np.where(p.material == FACADE, p.params[:, 7].astype(np.int64), 0)
+            codes = ((p.kind * NUM_MATERIALS + p.material) * FACADE_STYLES + style).astype(np.uint8)
+            # Indexed by primitive + 1: the sky (primitive -1) gets code 255, after every shader's.
+            self._shading_tables = (
+                np.concatenate([[255], codes]).astype(np.uint8),
+                np.ascontiguousarray(p.params.T),
+            )
+        return self._shading_tables
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> RayHits:
         """Nearest hits of arbitrary rays origins + t dirs, world frame (e.g. LiDAR beams).
@@ -106,3 +140,99 @@ class SyntheticWorld:
         surface = np.asarray(surface)
         kind = self.primitives.kind[np.maximum(surface, 0) // SURFACE_STRIDE]
         return (surface >= 0) & ((kind == PLANE) | (kind == BOX))
+
+
+def _shader(code: int):
+    material, style = (code // FACADE_STYLES) % NUM_MATERIALS, code % FACADE_STYLES
+    return FACADE_GENERATORS[style] if material == FACADE else SHADER_GENERATORS[material]
+
+
+def _render(
+    prims: Primitives,
+    tables: tuple[np.ndarray, np.ndarray],
+    sun: np.ndarray,
+    ambient: float,
+    world_to_cam: np.ndarray,
+    K: np.ndarray,
+    H: int,
+    W: int,
+) -> Rendering:
+    """Render ``prims`` (with ``SyntheticWorld._tables``) seen by a pinhole camera at (H, W); see ``render.render``.
+
+    The same computation as ``render.render``, organised for speed: hits sorted by shader (contiguous slices),
+    per-primitive tables gathered per hit, and the noise of all shaders and of the sky evaluated in one batch.
+    """
+    origin, dirs, t, m = _cast(prims, world_to_cam, K, H, W)
+    dirs, t, m = dirs.reshape(3, -1), t.reshape(-1), m.reshape(-1)
+    f = float(np.sqrt(K[0, 0] * K[1, 1]))
+    # Pixels sorted by shader (the sky, code 255, last), each group in raster order: geometry and shaders then work
+    # on contiguous slices, not gathers. Per-hit vectors are stored planar, (3,N), and handed on as (N,3) views:
+    # component access stays contiguous.
+    codes, params_t = tables
+    code = codes.take(m + 1)
+    order = np.argsort(code, kind="stable")
+    ends = np.cumsum(np.bincount(code, minlength=256))
+    hit, sky_px = order[: ends[254]], order[ends[254] :]
+    mh, th, d = m[hit], t[hit], np.take(dirs, hit, axis=1)
+    pts = (origin.astype(np.float32)[:, None] + th * d).T
+    normal, face, uv = surface_frame(prims, pts, mh)
+    inv_len = 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    cos = (normal[:, 0] * d[0] + normal[:, 1] * d[1] + normal[:, 2] * d[2]) * inv_len
+    normal[cos > 0] *= -1.0  # face the camera (only matters for surfaces seen from behind)
+    fp = th / (inv_len * f * np.maximum(np.abs(cos), 0.15))  # distance / f / |cos|
+
+    jobs, slices = [], []
+    for c in np.flatnonzero(np.diff(ends[:255], prepend=0)).tolist():
+        s = slice(int(ends[c - 1]) if c else 0, int(ends[c]))
+        # One primitive (the road): its parameters broadcast instead of being gathered per pixel.
+        jobs.append((_shader(c), Hits(pts[s], face[s], uv[s], fp[s], Params(params_t, mh[s]))))
+        slices.append(s)
+    sky_dirs = np.take(dirs, sky_px, axis=1).T
+    clouds, sky_finish = _sky(sky_dirs, f)
+    albedos, (cloud_noise,) = shade_groups(jobs, (clouds,))
+    albedo = np.empty((3, len(hit)), np.float32)
+    for s, a in zip(slices, albedos):
+        albedo[:, s] = a
+
+    sun_term = np.maximum(normal @ sun.astype(np.float32), 0.0)
+    light = ambient * (0.8 - 0.2 * normal[:, 1]) + (1.0 - ambient) * sun_term  # hemispherical ambient + sun
+    R = world_to_cam[:3, :3].astype(np.float32)
+    colour = np.empty((3, H * W), np.float32)
+    normals = np.zeros((3, H * W), np.float32)
+    sky_colour = sky_finish(cloud_noise)
+    for i in range(3):  # scatters into row views (1-D fancy assignment: twice as fast as colour[i, hit])
+        albedo[i] *= light
+        row = colour[i]
+        row[hit] = albedo[i]
+        row[sky_px] = sky_colour[i]
+        n = R[i, 0] * normal[:, 0]
+        n += R[i, 1] * normal[:, 1]
+        n += R[i, 2] * normal[:, 2]
+        normals[i][hit] = n
+    depth = np.zeros(H * W, np.float32)
+    depth[hit] = th
+    surface = np.full(H * W, -1, np.int64)
+    surface[hit] = mh * SURFACE_STRIDE + face
+    np.clip(colour, 0.0, 1.0, out=colour)
+    return Rendering(
+        colour.reshape(3, H, W).transpose(1, 2, 0),
+        depth.reshape(H, W),
+        normals.reshape(3, H, W).transpose(1, 2, 0),
+        surface.reshape(H, W),
+    )
+
+
+def _sky(dirs: np.ndarray, f: float):
+    """``render.sky`` in two steps: the cloud noise request, and a function of its value giving the colours (3,N)."""
+    d = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    el = np.maximum(-d[:, 1], 1e-3)
+    # Clouds on a plane at infinity, in units of its height: coordinates d_xz / elevation.
+    fp = 1.0 / (f * el * el)
+    request = Fbm(d[:, 0] / el, d[:, 2] / el, fp, 9, wavelength=3.0, octaves=3)
+
+    def finish(noise: np.ndarray) -> np.ndarray:
+        colour = mix(_HORIZON[:, None], _ZENITH[:, None], np.clip(el / 0.5, 0.0, 1.0))
+        cloud = np.clip(1.6 * noise, 0.0, 1.0)
+        return mix(colour, _CLOUD[:, None], 0.8 * cloud * np.clip(el / 0.1, 0.0, 1.0))
+
+    return request, finish
