@@ -98,7 +98,7 @@ class Stereo2015NormalDataset(Dataset):
 
     def __init__(self, root: str | Path, train_split: str | Path, height: int, width: int,
                  split_dir: str | Path | None = None, raw_root: str | Path | None = None, match: str = "frame",
-                 crop: str | None = "garg", inpaint_solver: str = "nested_dissection",
+                 crop: str | None = "garg", inpaint_solver: str = "mixed_precision",
                  cache_dir: str | Path | None = None, skip_missing: bool = True) -> None:
         from ..data.kitti import KittiFormatError, read_split_file, read_train_mapping, stereo2015_paths
 

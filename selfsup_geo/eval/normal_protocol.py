@@ -110,7 +110,7 @@ def disparity_to_depth(disparity: np.ndarray, fx: float, baseline: float) -> np.
 
 
 def normal_ground_truth(rgb: np.ndarray, disparity: np.ndarray, calib: StereoCalibration, crop: str | None = "garg",
-                        inpaint_solver: str = "nested_dissection") -> tuple[np.ndarray, np.ndarray]:
+                        inpaint_solver: str = "mixed_precision") -> tuple[np.ndarray, np.ndarray]:
     """GT normals of one stereo 2015 image and the pixels to score.
 
     Args:
