@@ -22,7 +22,9 @@ import torch
 from kornia.color import rgb_to_grayscale
 from kornia.filters import gaussian_blur2d, spatial_gradient
 
-__all__ = ["REGIONS", "region_masks", "tilt_from_fronto_parallel_deg"]
+from .metrics import angular_error_deg, compute_depth_metrics
+
+__all__ = ["REGIONS", "region_masks", "region_metrics", "tilt_from_fronto_parallel_deg"]
 
 REGIONS = ("low_texture", "textured", "tilted", "fronto", "low_texture_tilted", "low_texture_fronto",
            "textured_tilted", "textured_fronto")
@@ -59,3 +61,24 @@ def region_masks(image: torch.Tensor, normals_gt: torch.Tensor, valid: torch.Ten
         for g in ("tilted", "fronto"):
             masks[f"{t}_{g}"] = base[t] & base[g]
     return {k: m & valid for k, m in masks.items()}
+
+
+def region_metrics(image: torch.Tensor, normals_gt: torch.Tensor, gt: torch.Tensor, depth: torch.Tensor,
+                   valid: torch.Tensor, sources: dict[str, torch.Tensor]) -> dict[str, float]:
+    """One image's depth abs_rel / a1 and normals' mean angular errors within each region of :func:`region_masks`,
+    and each region's share of the valid pixels (``<region>_fraction``).
+
+    Args:
+        image, normals_gt: (1, 3, H, W); gt, depth: (1, 1, H, W) depths in metres; valid: (1, 1, H, W) bool;
+        sources: name -> (1, 3, H, W) predicted normals (e.g. ``normals_net``, ``normals_from_depth``).
+    """
+    out = {}
+    for region, mask in region_masks(image, normals_gt, valid).items():
+        out[f"{region}_fraction"] = float(mask.sum() / valid.sum().clamp_min(1))
+        if mask.any():
+            m = compute_depth_metrics(gt[mask], depth[mask])
+            out.update({f"{region}_abs_rel": m["abs_rel"], f"{region}_a1": m["a1"]})
+            for name, normals in sources.items():
+                err = angular_error_deg(normals_gt[0].float(), normals[0].float(), dim=0)[mask[0, 0]]
+                out[f"{region}_{name}_mean"] = float(err.mean())
+    return out

@@ -14,22 +14,19 @@ from typing import Any
 
 import lightning as L
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from ..eval import compute_depth_metrics, compute_normal_metrics
-from ..eval.metrics import angular_error_deg
-from ..eval.regions import region_masks
-from ..geometry import inv_depth_to_depth, normals_from_depth, resize_intrinsics
+from ..eval.regions import region_metrics
+from ..geometry import inv_depth_to_depth, normals_from_depth
 from ..geometry.memo import shared_geometry
-from ..geometry.normals import unit_vectors
 from ..losses import CompositeLoss, CompositeOutput
+from .pyramid import _area_resize, _batch_at, _level_size, _pyramid  # noqa: F401 - importable from here too
 
 __all__ = ["SelfSupGeoModule"]
 
 _NEEDS_NORMALS = {"normals", "normals_prev"}
 _NEEDS_PREV = {"inv_depth_prev", "normals_prev"}
-_IMAGE_KEYS = ("image", "image_stereo", "image_prev", "image_prev_stereo")
 
 
 class SelfSupGeoModule(L.LightningModule):
@@ -241,7 +238,7 @@ class SelfSupGeoModule(L.LightningModule):
                         per_image[b].update({f"{name}_{k}": v for k, v in m.items()})
             if by_region:
                 for b, metrics in enumerate(per_image):
-                    metrics.update(_region_metrics(batch["image"][b:b + 1], batch["normals_gt"][b:b + 1], gt[b:b + 1],
+                    metrics.update(region_metrics(batch["image"][b:b + 1], batch["normals_gt"][b:b + 1], gt[b:b + 1],
                                                    depth[b:b + 1], valid[b:b + 1], {k: v[b:b + 1] for k, v in
                                                                                      sources.items()}))
         keys = sorted({k for d in per_image for k in d})
@@ -280,20 +277,6 @@ class SelfSupGeoModule(L.LightningModule):
             checkpoint["selfsup_geo_config"] = self.run_config
 
 
-def _region_metrics(image, normals_gt, gt, depth, valid, sources) -> dict[str, float]:
-    """One image's depth abs_rel / a1 and normal mean errors within each region of ``region_masks``."""
-    out = {}
-    for region, mask in region_masks(image, normals_gt, valid).items():
-        out[f"{region}_fraction"] = float(mask.sum() / valid.sum().clamp_min(1))
-        if mask.any():
-            m = compute_depth_metrics(gt[mask], depth[mask])
-            out.update({f"{region}_abs_rel": m["abs_rel"], f"{region}_a1": m["a1"]})
-            for name, normals in sources.items():
-                err = angular_error_deg(normals_gt[0].float(), normals[0].float(), dim=0)[mask[0, 0]]
-                out[f"{region}_{name}_mean"] = float(err.mean())
-    return out
-
-
 def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
     if key not in batch:
         raise KeyError(f"the loss needs batch key {key!r}, which this batch lacks (it has: {', '.join(batch)})")
@@ -302,55 +285,3 @@ def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
 
 def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
     return max(pred, key=lambda x: x.shape[-1]) if isinstance(pred, (list, tuple)) else pred
-
-
-def _batch_at(batch: Mapping[str, torch.Tensor], size, full: Mapping[str, torch.Tensor] | None = None
-              ) -> dict[str, torch.Tensor]:
-    """The batch with its images area-downsampled to ``size`` and ``K`` to match (other keys as they are).
-
-    ``batch`` may itself be a downsampled level of ``full``: it is the source when ``size`` divides its size
-    exactly (area resampling composes then, and each level costs a quarter of the one before), else ``full`` is.
-    """
-    H, W = batch["image"].shape[-2:]
-    if tuple(size) == (H, W):
-        return dict(batch)
-    if full is not None and (H % size[0] or W % size[1]):
-        batch, (H, W) = full, full["image"].shape[-2:]
-    out = dict(batch)
-    for key in _IMAGE_KEYS:
-        if key in batch:
-            out[key] = _area_resize(batch[key], size)
-    out["K"] = resize_intrinsics(batch["K"], (H, W), tuple(size))
-    return out
-
-
-def _area_resize(x: torch.Tensor, size) -> torch.Tensor:
-    """``F.interpolate(x, size, mode="area")``; as an average pooling where the factors are integers (faster)."""
-    H, W = x.shape[-2:]
-    if H % size[0] == 0 and W % size[1] == 0:
-        return F.avg_pool2d(x, (H // size[0], W // size[1]))
-    return F.interpolate(x, size=tuple(size), mode="area")
-
-
-def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.Tensor]:
-    """A net's output at ``levels`` pyramid levels of the input ``size``, finest first: level s is the net's own
-    prediction of that size if it has one, else its finest prediction area-downsampled (unit normals renormalised).
-    """
-    preds = list(pred) if isinstance(pred, (list, tuple)) else [pred]
-    by_size = {tuple(x.shape[-2:]): x for x in preds}
-    finest = max(preds, key=lambda x: x.shape[-1])
-    out = []
-    for s in range(levels):
-        level_size = _level_size(size, s)
-        x = by_size.get(level_size)
-        if x is None:
-            x = _area_resize(finest, level_size)
-            if renormalise:
-                x = unit_vectors(x, eps=1e-6)
-        out.append(x)
-    return out
-
-
-def _level_size(size, s: int) -> tuple[int, int]:
-    """Size of pyramid level s: the nets' convention, ceil(H / 2**s) x ceil(W / 2**s)."""
-    return (-(-size[0] // 2**s), -(-size[1] // 2**s))

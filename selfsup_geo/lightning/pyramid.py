@@ -1,0 +1,71 @@
+"""The loss pyramid: a training batch and the nets' predictions at each level of the loss's image pyramid.
+
+Level s has size ceil(H / 2**s) x ceil(W / 2**s), the nets' own convention; images are area-averaged (as integer
+average pooling where the factors allow, level by level), intrinsics rescaled to match.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import torch
+import torch.nn.functional as F
+
+from ..geometry import resize_intrinsics
+from ..geometry.normals import unit_vectors
+
+__all__ = ["_area_resize", "_batch_at", "_level_size", "_pyramid"]
+
+_IMAGE_KEYS = ("image", "image_stereo", "image_prev", "image_prev_stereo")
+
+
+def _batch_at(batch: Mapping[str, torch.Tensor], size, full: Mapping[str, torch.Tensor] | None = None
+              ) -> dict[str, torch.Tensor]:
+    """The batch with its images area-downsampled to ``size`` and ``K`` to match (other keys as they are).
+
+    ``batch`` may itself be a downsampled level of ``full``: it is the source when ``size`` divides its size
+    exactly (area resampling composes then, and each level costs a quarter of the one before), else ``full`` is.
+    """
+    H, W = batch["image"].shape[-2:]
+    if tuple(size) == (H, W):
+        return dict(batch)
+    if full is not None and (H % size[0] or W % size[1]):
+        batch, (H, W) = full, full["image"].shape[-2:]
+    out = dict(batch)
+    for key in _IMAGE_KEYS:
+        if key in batch:
+            out[key] = _area_resize(batch[key], size)
+    out["K"] = resize_intrinsics(batch["K"], (H, W), tuple(size))
+    return out
+
+
+def _area_resize(x: torch.Tensor, size) -> torch.Tensor:
+    """``F.interpolate(x, size, mode="area")``; as an average pooling where the factors are integers (faster)."""
+    H, W = x.shape[-2:]
+    if H % size[0] == 0 and W % size[1] == 0:
+        return F.avg_pool2d(x, (H // size[0], W // size[1]))
+    return F.interpolate(x, size=tuple(size), mode="area")
+
+
+def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.Tensor]:
+    """A net's output at ``levels`` pyramid levels of the input ``size``, finest first: level s is the net's own
+    prediction of that size if it has one, else its finest prediction area-downsampled (unit normals renormalised).
+    """
+    preds = list(pred) if isinstance(pred, (list, tuple)) else [pred]
+    by_size = {tuple(x.shape[-2:]): x for x in preds}
+    finest = max(preds, key=lambda x: x.shape[-1])
+    out = []
+    for s in range(levels):
+        level_size = _level_size(size, s)
+        x = by_size.get(level_size)
+        if x is None:
+            x = _area_resize(finest, level_size)
+            if renormalise:
+                x = unit_vectors(x, eps=1e-6)
+        out.append(x)
+    return out
+
+
+def _level_size(size, s: int) -> tuple[int, int]:
+    """Size of pyramid level s: the nets' convention, ceil(H / 2**s) x ceil(W / 2**s)."""
+    return (-(-size[0] // 2**s), -(-size[1] // 2**s))
