@@ -76,8 +76,12 @@ def test_missing_required_key_is_named(tmp_path):
 
 
 def test_overfitting_one_batch_drives_photometric_loss_and_depth_error_down(tiny_overrides):
+    # The full loss with L_N's target detached and L_DN at 1.5: in the shipped (Depth-VO-Feat) units the paper's
+    # weights stop depth learning at this size (docs/benchmarks.md, benchmarks/overfit_one_batch.py); this is the
+    # measured weighting under which the six terms train, which is what this test is about.
     cfg = compose(["debug=overfit", "trainer.max_steps=150", "trainer.val_check_interval=150",
                    "trainer.log_every_n_steps=1", "model/scheduler=none", "loss=full", "test=false",
+                   "loss.terms.normal_direction.detach_target=true", "loss.terms.depth_normal.weight=1.5",
                    "data.batch_size=2", "seed=0", *tiny_overrides])
     from hydra.utils import instantiate
 

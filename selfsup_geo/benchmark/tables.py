@@ -35,7 +35,8 @@ Results = dict[str, dict[int, dict[str, float]]]
 def label(loss: str) -> str:
     if loss in LOSS_LABELS:
         return LOSS_LABELS[loss]
-    base = next((k for k in ("baseline", "stereo_normal", "full") if loss.startswith(f"tuned_{k}")), None)
+    base = next((k for k in ("baseline", "stereo_normal", "full", "true_normals") if loss.startswith(f"tuned_{k}")),
+                None)
     return f"{LOSS_LABELS[base]}, tuned ({loss})" if base else loss
 
 
@@ -52,7 +53,8 @@ def _cell(values: list[float], digits: int = 3) -> str:
 
 
 def _baseline_of(results: Results) -> str | None:
-    return next((k for k in ("tuned_baseline", "baseline") if k in results), None)
+    """The row the paired differences are taken against: a tuned baseline if there is one, else the paper's."""
+    return next((k for k in results if k.startswith("tuned_baseline")), "baseline" if "baseline" in results else None)
 
 
 def _paired(runs: dict[int, dict[str, float]], base: dict[int, dict[str, float]], key: str) -> list[float]:
