@@ -8,133 +8,22 @@ analytically over all surviving rays at once; the nearest hit wins.
 
 from __future__ import annotations
 
-import itertools
-import math
-from dataclasses import dataclass
-from functools import cached_property
-
 import numpy as np
 
-PLANE, BOX, CYLINDER, SPHERE = 0, 1, 2, 3
-_EPS = 1e-4  # minimum hit distance (in ray-parameter units), avoids self-hits at the origin
-_NEAR = 0.05  # near plane (m) for screen-rectangle culling
-SURFACE_STRIDE = 8  # surface id = primitive * SURFACE_STRIDE + face
-_SMALL_AREA = 1024  # pixels; primitives with smaller screen rectangles are intersected in batches
-
-
-@dataclass
-class Primitives:
-    """Struct-of-arrays scene geometry, all in the world frame (metres).
-
-    kind (M,) int: PLANE | BOX | CYLINDER | SPHERE
-    center (M,3): box / sphere centre, cylinder axis midpoint; for a PLANE only center[1] (its y) is used
-    half (M,3): box half extents (local frame); cylinder (r, half height, r); sphere (r, r, r)
-    yaw (M,): rotation of a box about world y, local -> world p = c + Ry(yaw) p_l, Ry(a) z = (sin a, 0, cos a)
-    material (M,) int and params (M,P) float32: what the shaders in ``materials`` read
-    """
-
-    kind: np.ndarray
-    center: np.ndarray
-    half: np.ndarray
-    yaw: np.ndarray
-    material: np.ndarray
-    params: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.kind)
-
-    @staticmethod
-    def concat(parts: list[Primitives]) -> Primitives:
-        return Primitives(
-            *(np.concatenate([getattr(p, f) for p in parts]) for f in Primitives.__dataclass_fields__)
-        )
-
-    def corners(self) -> np.ndarray:
-        """Corners of each primitive's bounding box, (M,8,3); planes get NaN (unbounded)."""
-        return self._corners.copy()
-
-    # Derived per-primitive tables, computed once per scene and shared by all its views (the arrays above must not
-    # be modified after the first render or query).
-    @cached_property
-    def _corners(self) -> np.ndarray:
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], np.float64)
-        local = signs[None] * self.half[:, None, :]
-        c, s = np.cos(self.yaw)[:, None], np.sin(self.yaw)[:, None]
-        x = c * local[..., 0] + s * local[..., 2]
-        z = -s * local[..., 0] + c * local[..., 2]
-        out = np.stack([x, local[..., 1], z], -1) + self.center[:, None, :]
-        out[self.kind == PLANE] = np.nan
-        return out
-
-    @cached_property
-    def _cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.cos(self.yaw), np.sin(self.yaw)
-
-    @cached_property
-    def _lists(self) -> tuple[list[int], list[list[float]], list[tuple[float, float]]]:
-        """Python scalars for per-primitive loops: kinds, half sizes, (cos, sin) of the yaw (``math``, as the
-        scalar ``hit_distance`` computes them)."""
-        return self.kind.tolist(), self.half.tolist(), [(math.cos(a), math.sin(a)) for a in self.yaw.tolist()]
-
-    def _frame_tables(self, dtype) -> tuple[np.ndarray, ...]:
-        """Centre x, y, z, half sizes x, y, z, cos and sin of the yaw, each (M,) contiguous in ``dtype`` (per-hit
-        gathers with ``take``)."""
-        tables = self.__dict__.setdefault("_frame_tables_by_dtype", {})
-        key = np.dtype(dtype)
-        if key not in tables:
-            c, s = self._cos_sin
-            columns = [*self.center.T, *self.half.T, c, s]
-            tables[key] = tuple(np.ascontiguousarray(x, key) for x in columns)
-        return tables[key]
-
-
-def hit_distance(prims: Primitives, m: int, o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray):
-    """Ray parameter t of the first hit of rays o + t d with primitive m (inf where missed).
-
-    o: (3,) shared origin or (N,3); dx, dy, dz: components of d, any (same) shape, d not necessarily unit.
-    Returns t with the shape and dtype of dx, in d's units.
-    """
-    rel = o - prims.center[m]
-    # Python floats for a shared origin keep float32 rays in float32 (numpy scalars would promote).
-    rel = tuple(float(r) for r in rel) if rel.ndim == 1 else tuple(rel[:, i] for i in range(3))
-    yaw = float(prims.yaw[m])
-    half = tuple(float(e) for e in prims.half[m])
-    return _intersect(prims.kind[m], rel, half, math.cos(yaw), math.sin(yaw), dx, dy, dz)
-
-
-def _intersect(kind: int, o: tuple, half: tuple, cs, sn, dx, dy, dz) -> np.ndarray:
-    """Elementwise ray / primitive intersection; every argument is a scalar or an array broadcasting with d.
-
-    o = (ox, oy, oz): ray origin relative to the primitive's centre; half: its half sizes; (cs, sn): cos and sin
-    of its yaw (boxes). Returns the nearest t > eps, inf where missed.
-    """
-    ox, oy, oz = o
-    hx, hy, hz = half
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        if kind == PLANE:
-            t = -oy / dy
-            return np.where(t > _EPS, t, np.inf)
-        if kind == BOX:  # slabs in the box frame
-            lx, lz = cs * ox - sn * oz, sn * ox + cs * oz
-            near, far = None, None
-            for lo, ld, e in ((lx, cs * dx - sn * dz, hx), (oy, dy, hy), (lz, sn * dx + cs * dz, hz)):
-                inv = 1.0 / ld
-                t1, t2 = (-e - lo) * inv, (e - lo) * inv
-                a, b = np.minimum(t1, t2), np.maximum(t1, t2)
-                near = a if near is None else np.maximum(near, a)
-                far = b if far is None else np.minimum(far, b)
-            return np.where((near <= far) & (near > _EPS), near, np.inf)
-        if kind == CYLINDER:  # vertical axis, no caps
-            a = dx * dx + dz * dz
-            b = dx * ox + dz * oz
-            disc = b * b - a * (ox * ox + oz * oz - hx * hx)
-            t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
-            return np.where((disc > 0) & (t > _EPS) & (np.abs(oy + t * dy) <= hy), t, np.inf)
-        a = dx * dx + dy * dy + dz * dz  # SPHERE
-        b = dx * ox + dy * oy + dz * oz
-        disc = b * b - a * (ox * ox + oy * oy + oz * oz - hx * hx)
-        t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
-        return np.where((disc > 0) & (t > _EPS), t, np.inf)
+from .primitives import (  # noqa: F401 - the primitives' names stay importable from here
+    _EPS,
+    _NEAR,
+    _SMALL_AREA,
+    BOX,
+    CYLINDER,
+    PLANE,
+    SPHERE,
+    SURFACE_STRIDE,
+    Primitives,
+    _intersect,
+    hit_distance,
+)
+from .surface import groups, surface_frame  # noqa: F401
 
 
 def screen_rects(prims: Primitives, world_to_cam: np.ndarray, K: np.ndarray, H: int, W: int) -> np.ndarray:
@@ -349,83 +238,3 @@ def _update(best_t: np.ndarray, best_m: np.ndarray, idx: np.ndarray, t: np.ndarr
     sel = idx[closer]
     best_t[sel] = t[closer]
     best_m[sel] = m
-
-
-def groups(keys: np.ndarray):
-    """Yield (key, selector) for each distinct key; selectors are slices (views, no copies) if keys are sorted."""
-    if len(keys) and np.all(keys[1:] >= keys[:-1]):
-        starts = np.concatenate([[0], np.flatnonzero(keys[1:] != keys[:-1]) + 1, [len(keys)]])
-        for a, b in itertools.pairwise(starts):
-            yield keys[a], slice(a, b)
-    else:
-        for k in np.unique(keys):
-            yield k, np.nonzero(keys == k)[0]
-
-
-def surface_frame(
-    prims: Primitives, points: np.ndarray, m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Geometry at hit points of primitives m (all hits, no sky); fastest with hits sorted by primitive kind.
-
-    points (N,3) world, m (N,) -> outward normals (N,3) world, face (N,) int (box: 2*axis + (normal > 0), so 2 is
-    a top face; curved and planes: 0), and surface coordinates uv (N,2) metres: boxes' vertical faces (position
-    along the face, height above the road), horizontal faces and planes (x, z) in local / world axes, curved
-    surfaces (x + z, height). Dtype follows ``points``.
-    """
-    dt, n = points.dtype, len(m)
-    # Column-major storage: the per-component writes below are contiguous.
-    normal, uv = np.empty((3, n), dt).T, np.empty((2, n), dt).T
-    face = np.zeros(n, np.int64)
-    cx, cy, cz, hx, hy, hz, cos, sin = prims._frame_tables(dt)
-    for k, sel in groups(prims.kind[m]):
-        p, ms = points[sel], m[sel]
-        px, py, pz = p[:, 0], p[:, 1], p[:, 2]
-        if k == PLANE:
-            normal[sel] = (0.0, -1.0, 0.0)
-            uv[sel, 0], uv[sel, 1] = px, pz
-            continue
-        rx, ry, rz = px - cx.take(ms), py - cy.take(ms), pz - cz.take(ms)  # relative to the centre
-        if k == BOX:
-            cs, sn = cos.take(ms), sin.take(ms)
-            lx, ly, lz = cs * rx, ry, sn * rx
-            lx -= sn * rz
-            lz += cs * rz
-            # The face hit is the one the point is closest to, relative to the box size.
-            qx, qy, qz = np.abs(lx), np.abs(ly), np.abs(lz)
-            qx /= hx.take(ms)
-            qy /= hy.take(ms)
-            qz /= hz.take(ms)
-            x_axis = qx >= np.maximum(qy, qz)
-            y_axis = qy >= qz
-            y_axis &= ~x_axis
-            z_axis = ~(x_axis | y_axis)
-            positive = lz > 0
-            np.copyto(positive, ly > 0, where=y_axis)
-            np.copyto(positive, lx > 0, where=x_axis)
-            f = np.multiply(y_axis, 2, dtype=np.int64)
-            f += 4 * z_axis
-            f += positive
-            face[sel] = f
-            sign = np.where(positive, dt.type(1.0), dt.type(-1.0))
-            nx = np.where(x_axis, cs, sn)
-            nx[y_axis] = 0.0
-            nx *= sign
-            nz = np.where(x_axis, -sn, cs)
-            nz[y_axis] = 0.0
-            nz *= sign
-            normal[sel, 0] = nx
-            normal[sel, 1] = np.where(y_axis, sign, dt.type(0.0))
-            normal[sel, 2] = nz
-            uv[sel, 0] = np.where(x_axis, lz, lx)
-            uv[sel, 1] = np.where(y_axis, lz, -py)
-            continue
-        if k == CYLINDER:
-            ry[:] = 0.0
-        length = rx * rx  # the Euclidean norm, summed in the order np.linalg.norm sums
-        length += ry * ry
-        length += rz * rz
-        np.sqrt(length, out=length)
-        normal[sel, 0], normal[sel, 1], normal[sel, 2] = rx / length, ry / length, rz / length
-        uv[sel, 0] = px + pz
-        uv[sel, 1] = -py
-    return normal, face, uv
