@@ -15,11 +15,11 @@ noise is evaluated in one ``NoiseBatch``. ``SHADERS`` wraps them as plain functi
 from __future__ import annotations
 
 from collections.abc import Callable, Generator, Sequence
-from typing import NamedTuple
 
 import numpy as np
 
 from . import scene as S
+from .hits import Hits, Params
 from .textures import Fbm, NoiseBatch, filtered_box, filtered_pulse, hash2, value_noise
 
 # Colours as (3, 1) columns: shaders work channel-major, (3, N), which keeps numpy's inner loops long.
@@ -29,57 +29,6 @@ _TYRE = np.array([0.05, 0.05, 0.05], np.float32)[:, None]
 _ROOF = np.array([0.3, 0.29, 0.28], np.float32)[:, None]
 
 Shader = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-
-
-class Params:
-    """Parameters of the primitives hit by a group of N hits (rows of ``scene``'s (M, NUM_PARAMS) float32 table).
-
-    ``col(j)``: parameter j per hit, (N,), or one float32 scalar when all hits share a primitive; ``rgb(j)``:
-    parameters j..j+2 as a colour, (3, N) or (3, 1); ``seed(offset)``: the texture seed (int64) plus ``offset``.
-    """
-
-    def __init__(self, table_t: np.ndarray, prim: np.ndarray) -> None:
-        """``table_t``: the parameter table transposed, (NUM_PARAMS, M); ``prim``: primitive index per hit."""
-        self.single = len(prim) > 0 and bool(np.all(prim == prim[0]))
-        self.table_t, self.prim, self._cache = table_t, prim, {}
-        self.row = table_t[:, prim[0]] if self.single else None
-
-    @staticmethod
-    def from_rows(p: np.ndarray) -> Params:
-        """From an (N or 1, NUM_PARAMS) array of rows (one row: shared by all hits)."""
-        p = np.asarray(p, np.float32)
-        return Params(np.ascontiguousarray(p.T), np.arange(len(p)))
-
-    def col(self, j: int):
-        if self.single:
-            return self.row[j]
-        if j not in self._cache:
-            self._cache[j] = self.table_t[j].take(self.prim)
-        return self._cache[j]
-
-    def rgb(self, j: int, at: np.ndarray | None = None) -> np.ndarray:
-        """Parameters j..j+2 per hit, (3, N), or of the hits ``at`` (indices) only, (3, len(at))."""
-        if self.single:
-            return self.row[j : j + 3, None]
-        if at is not None:
-            return self.table_t[j : j + 3].take(self.prim[at], axis=1)
-        key = ("rgb", j)
-        if key not in self._cache:
-            self._cache[key] = self.table_t[j : j + 3].take(self.prim, axis=1)
-        return self._cache[key]
-
-    def seed(self, offset: int = 0):
-        return self.col(6).astype(np.int64) + offset
-
-
-class Hits(NamedTuple):
-    """The hits of one material (or one facade style) in a view, see the module docstring; ``p`` is ``Params``."""
-
-    pts: np.ndarray
-    face: np.ndarray
-    uv: np.ndarray
-    fp: np.ndarray
-    p: Params
 
 
 ShaderGen = Generator[Sequence[Fbm], Sequence[np.ndarray], np.ndarray]
