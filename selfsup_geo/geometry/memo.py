@@ -11,7 +11,9 @@ sum of theirs, exactly as if each term had computed its own copy.
 
 Calls are told apart by the identity and version counter of their tensor arguments (an in-place change of an
 argument makes a new entry) and by the value of the others. The scope keeps every argument alive, so an identity
-cannot be reused within it; leaving the scope drops everything. Outside a scope the functions run as usual.
+cannot be reused within it; leaving the scope drops everything. Outside a scope the functions run as usual, and
+so they do while ``torch.compile`` traces them (``CompositeLoss(compile=True)``): the compiled graph shares
+repeated subexpressions itself.
 """
 
 from __future__ import annotations
@@ -70,6 +72,10 @@ def memoized(fn: F) -> F:
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        if torch.compiler.is_compiling():
+            # Being traced by torch.compile: the cache (keyed by tensor identities) cannot be part of a graph, and
+            # the compiled graph computes a repeated subexpression once by itself (common-subexpression elimination).
+            return fn(*args, **kwargs)
         cache = _CACHE.get()
         if not isinstance(cache, dict):  # no scope, or a scope with sharing off
             return fn(*args, **kwargs)

@@ -7,12 +7,11 @@ fronto-parallel plane has N = (0, 0, -1). (kornia's ``depth_to_normals`` returns
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 
 from ._checks import check_map, check_matrix
 from .camera import backproject
 
-__all__ = ["normals_from_depth", "orient_to_camera", "rotate_normals", "unit_vectors"]
+__all__ = ["neighbour_differences", "normals_from_depth", "orient_to_camera", "rotate_normals", "unit_vectors"]
 
 
 def unit_vectors(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -28,6 +27,32 @@ def orient_to_camera(normals: torch.Tensor, points: torch.Tensor) -> torch.Tenso
     """Flip (B, 3, H, W) normals so that ``<N, X> <= 0`` against the (B, 3, H, W) points they belong to."""
     facing_away = (normals * points).sum(1, keepdim=True) > 0
     return torch.where(facing_away, -normals, normals)
+
+
+def neighbour_differences(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``x(q) - x(p)`` of a (B, C, H, W) map for q the right, lower, left and upper neighbour, each (B, C, H, W),
+    with replicated borders: where q would lie outside the map the difference is 0.
+
+    The same values as differences of ``F.pad(x, (1, 1, 1, 1), mode="replicate")`` against its centre, written
+    as forward differences concatenated with zeros, for two reasons:
+
+    - ``torch.compile`` (inductor, torch 2.13) runs the replicate pad's backward as the ATen kernel
+      ``replication_pad2d_backward``, which returns the gradient in its input's memory format while its meta
+      kernel promises a contiguous one: on a channels-last map (a permuted (B, H, W, 3) view, as the
+      back-projected points were before :func:`~selfsup_geo.geometry.backproject` made them contiguous) the
+      compiled backward stops with "expected size 3==3, stride 1==832". Slices and ``cat`` compile on any layout.
+    - A border difference ``x(p) - x(p)`` is zero but still carries gradients, ``+g`` and ``-g`` into x(p). In
+      :func:`normals_from_depth` ``g`` is the gradient of a cross product with a zero vector normalised with
+      ``1 / eps`` (1e8), so the two cancel only to rounding: in float32 the border pixels' gradients carried
+      noise of the size of the gradient itself. A constant zero carries no gradient, which is the exact value
+      of the old formulation's gradient (tests/test_compile.py).
+    """
+    dx = x[..., :, 1:] - x[..., :, :-1]  # (B, C, H, W-1): x(p + right) - x(p)
+    dy = x[..., 1:, :] - x[..., :-1, :]  # (B, C, H-1, W)
+    zx = x.new_zeros(*x.shape[:-1], 1)
+    zy = x.new_zeros(*x.shape[:-2], 1, x.shape[-1])
+    return (torch.cat([dx, zx], -1), torch.cat([dy, zy], -2),
+            torch.cat([zx, -dx], -1), torch.cat([zy, -dy], -2))
 
 
 def _cross(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
@@ -47,7 +72,8 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
 
     Back-project every pixel, take the four pairs of neighbour differences around it (right-down, down-left,
     left-up, up-right), normalise each cross product, sum them, normalise, and turn the result to face the
-    camera (``<N, X> <= 0``). Borders replicate their neighbours, so the missing pairs there contribute nothing.
+    camera (``<N, X> <= 0``). Borders replicate their neighbours, so the missing pairs there contribute nothing
+    (:func:`neighbour_differences`: their differences are exact zeros, not ``X(p) - X(p)``).
 
     The vectors are handled as separate (B, H, W) component maps: torch's ``linalg.cross`` and vector norms over
     the channel dimension of an NCHW map are several times slower on the CPU than these products of components
@@ -69,12 +95,7 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
     check_map("depth", depth, 1)
     check_matrix("K", K, 3, batch=depth.shape[0])
     points = backproject(depth, K)
-    padded = F.pad(points, (1, 1, 1, 1), mode="replicate")
-    centre = padded[:, :, 1:-1, 1:-1]
-    right = (padded[:, :, 1:-1, 2:] - centre).unbind(1)
-    down = (padded[:, :, 2:, 1:-1] - centre).unbind(1)
-    left = (padded[:, :, 1:-1, :-2] - centre).unbind(1)
-    up = (padded[:, :, :-2, 1:-1] - centre).unbind(1)
+    right, down, left, up = (d.unbind(1) for d in neighbour_differences(points))
     sx = sy = sz = 0.0
     for a, b in ((right, down), (down, left), (left, up), (up, right)):
         nx, ny, nz = _cross(a, b)

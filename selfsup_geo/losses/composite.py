@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -107,9 +108,16 @@ class CompositeLoss(nn.Module):
 
     ``forward(inputs)`` takes one dict with the batch and the predictions (``image``, ``inv_depth``, ``K``,
     ...) and gives each term the entries its ``forward`` names.
+
+    compile: evaluate the terms with ``torch.compile`` (inductor, static shapes: one graph per input size, so
+        four for the 4-level loss pyramid) while gradients are on; with them off (validation, test) the terms
+        run eagerly. The first call at each input signature runs the compiled forward and backward once on
+        copies of the inputs, so that a compiler failure (the backward is compiled at its first use) shows up
+        there: the loss then warns once and runs eagerly from then on. Off by default (compiling takes minutes
+        on a CPU); from a config, ``+loss.compile=true``. docs/benchmarks.md, "torch.compile of the loss".
     """
 
-    def __init__(self, terms: Mapping[str, Mapping[str, Any]] | list):
+    def __init__(self, terms: Mapping[str, Mapping[str, Any]] | list, compile: bool = False):
         super().__init__()
         if isinstance(terms, (DictConfig, ListConfig)):
             terms = OmegaConf.to_container(terms, resolve=True)
@@ -141,6 +149,10 @@ class CompositeLoss(nn.Module):
             raise LossConfigError(f"every loss weight is 0 ({', '.join(self.weights)}): the loss could not train "
                                   "anything; give one term a positive weight (drop terms with `enabled: false`)")
         self._inputs = {name: _inputs_of(term) for name, term in self.terms.items()}
+        self.use_compile = bool(compile)  # (``self.compile`` is nn.Module's method)
+        self._compiled = None  # torch.compile of _compute, made at first use
+        self._compile_failed = False
+        self._compile_checked: set = set()  # input signatures whose compiled forward and backward have run
 
     @staticmethod
     def _from_list(items: list) -> dict:
@@ -168,16 +180,26 @@ class CompositeLoss(nn.Module):
         weights) is computed once.
         """
         with shared_geometry():
+            if self.use_compile and not self._compile_failed and torch.is_grad_enabled():
+                return self._evaluate_compiled(inputs)
             return self._evaluate(inputs)
 
     def _evaluate(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:
-        weighted_terms, raw, maps = {}, {}, {}
-        for name, term in self.terms.items():
-            required, optional = self._inputs[name]
-            missing = [k for k in required if k not in inputs]
+        self._check_inputs(inputs)
+        return CompositeOutput(*self._compute(inputs))
+
+    def _check_inputs(self, inputs: Mapping[str, torch.Tensor]) -> None:
+        for name in self.terms:
+            missing = [k for k in self._inputs[name][0] if k not in inputs]
             if missing:
                 raise KeyError(f"loss term {name!r} needs {missing}, which the inputs lack "
                                f"(inputs have: {', '.join(sorted(inputs))})")
+
+    def _compute(self, inputs: Mapping[str, torch.Tensor]):
+        """(total, weighted, raw, maps) of inputs that have every required key; what ``compile`` compiles."""
+        weighted_terms, raw, maps = {}, {}, {}
+        for name, term in self.terms.items():
+            required, optional = self._inputs[name]
             kwargs = {k: inputs[k] for k in (*required, *optional) if k in inputs}
             result = term(**kwargs)
             if not isinstance(result, TermOutput):
@@ -186,7 +208,54 @@ class CompositeLoss(nn.Module):
             if result.map is not None:
                 maps[name] = result.map
         total = torch.stack(list(weighted_terms.values())).sum()
-        return CompositeOutput(total, weighted_terms, raw, maps)
+        return total, weighted_terms, raw, maps
+
+    def _evaluate_compiled(self, inputs: Mapping[str, torch.Tensor]) -> CompositeOutput:
+        self._check_inputs(inputs)
+        signature = _signature(inputs)
+        if signature not in self._compile_checked:
+            try:
+                if self._compiled is None:
+                    self._compiled = torch.compile(self._compute, dynamic=False)
+                self._trial(inputs)
+            except Exception as err:  # noqa: BLE001 - any compiler failure means: run eagerly
+                out = self._evaluate(inputs)  # an error of the inputs themselves raises here, as without compile
+                self._compile_failed = True
+                first_line = (str(err).strip().splitlines() or [""])[0][:300]
+                warnings.warn(f"CompositeLoss(compile=True): torch.compile of the loss failed at input size "
+                              f"{_size_of(inputs)} ({type(err).__name__}: {first_line}); the loss runs eagerly "
+                              "from now on", RuntimeWarning, stacklevel=3)
+                return out
+            self._compile_checked.add(signature)
+        return CompositeOutput(*self._compiled(inputs))
+
+    def _trial(self, inputs: Mapping[str, torch.Tensor]) -> None:
+        """Compile for these inputs and run forward and backward once, on copies (nothing reaches the inputs)."""
+        copies = {k: v.detach().clone().requires_grad_(v.requires_grad) if torch.is_tensor(v) else v
+                  for k, v in inputs.items()}
+        total = self._compiled(copies)[0]
+        leaves = [v for v in copies.values() if torch.is_tensor(v) and v.requires_grad]
+        if total.requires_grad and leaves:
+            torch.autograd.grad(total, leaves, allow_unused=True)
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state = dict(state)
+        # A compiled function does not pickle; it is made (and tried) again at first use.
+        state["_compiled"], state["_compile_checked"] = None, set()
+        return state
 
     def extra_repr(self) -> str:
-        return ", ".join(f"{k}={w:g}" for k, w in self.weights.items())
+        text = ", ".join(f"{k}={w:g}" for k, w in self.weights.items())
+        return text + ", compile=True" if self.use_compile else text
+
+
+def _signature(inputs: Mapping[str, Any]) -> tuple:
+    """What the compiled graph depends on: each input's shape, strides, dtype, device and requires_grad."""
+    return tuple(sorted((k, (tuple(v.shape), v.stride(), v.dtype, v.device, v.requires_grad) if torch.is_tensor(v)
+                         else type(v).__name__) for k, v in inputs.items()))
+
+
+def _size_of(inputs: Mapping[str, Any]) -> str:
+    x = next((v for v in inputs.values() if torch.is_tensor(v) and v.dim() == 4), None)
+    return "x".join(map(str, x.shape[-2:])) if x is not None else "?"
