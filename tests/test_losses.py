@@ -279,3 +279,23 @@ def test_bad_shapes_give_clear_errors(scene):
         LF.depth_normal_consistency(scene["inv_depth"], scene["normals"][:, :2], scene["K"], scene["image"])
     with pytest.raises(ValueError, match="share batch size, height and width"):
         LF.normal_smoothness(scene["normals"], scene["image"][..., :10])
+
+
+def test_depth_normal_gradient_scale_scales_only_the_normals_gradient(scene):
+    from selfsup_geo.losses import DepthNormalConsistency
+
+    def grads(scale):
+        inv = (scene["inv_depth"] + 0.01 * torch.rand(scene["inv_depth"].shape, generator=torch.Generator().manual_seed(0), dtype=scene["inv_depth"].dtype)
+               ).requires_grad_()
+        normals = scene["normals"].clone().requires_grad_()
+        out = DepthNormalConsistency(normal_gradient_scale=scale)(inv_depth=inv, normals=normals, K=scene["K"],
+                                                                   image=scene["image"])
+        out.loss.backward()
+        return out.loss.detach(), inv.grad, normals.grad
+
+    (v1, gd1, gn1), (v5, gd5, gn5), (v0, gd0, gn0) = grads(1.0), grads(5.0), grads(0.0)
+    assert v1 == v5 == v0
+    assert torch.equal(gd1, gd5) and torch.equal(gd1, gd0)
+    assert torch.allclose(gn5, 5.0 * gn1) and gn1.abs().sum() > 0 and not gn0.abs().sum()
+    with pytest.raises(ValueError, match="normal_gradient_scale"):
+        DepthNormalConsistency(normal_gradient_scale=-1.0)

@@ -62,17 +62,30 @@ def depth_normal_consistency(inv_depth: torch.Tensor, normals: torch.Tensor, K: 
     return _depth_normal(inv_depth, normals, K, image, alpha, beta)[0]
 
 
+def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """``x`` in the forward pass; ``scale`` times its gradient in the backward pass."""
+    return x if scale == 1.0 else x.detach() + scale * (x - x.detach())
+
+
 @register_term("depth_normal")
 class DepthNormalConsistency(LossTerm):
     """L_DN, inverse-depth / normal consistency; see :func:`depth_normal_consistency`.
 
     Args:
         alpha, beta: edge weight ``exp(-alpha |grad I|^beta)``; the paper uses 1 and 1.
+        normal_gradient_scale: multiplies the gradient L_DN sends into the normals (NormalNet) and leaves the one
+            into the depth and the value alone; 1 is the paper. A term weight the depth can bear (searched) need
+            not be the one NormalNet learns best from: ``weight: 0.49, normal_gradient_scale: 26.5`` teaches
+            NormalNet with the paper's 13 (docs/losses.md, "L_DN's two sides").
     """
 
-    def __init__(self, alpha: float = 1.0, beta: float = 1.0):
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0, normal_gradient_scale: float = 1.0):
         super().__init__()
+        if not normal_gradient_scale >= 0:
+            raise ValueError(f"normal_gradient_scale must be >= 0, got {normal_gradient_scale}")
         self.alpha, self.beta = float(alpha), float(beta)
+        self.normal_gradient_scale = float(normal_gradient_scale)
 
     def forward(self, *, inv_depth, normals, K, image) -> TermOutput:
+        normals = scale_gradient(normals, self.normal_gradient_scale)
         return TermOutput(*_depth_normal(inv_depth, normals, K, image, self.alpha, self.beta))

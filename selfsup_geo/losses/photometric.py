@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from kornia.metrics import ssim
 
-from ..geometry import inv_depth_to_depth, inverse_warp
+from ..geometry import inv_depth_to_depth, project_to_source, sample
 from ..geometry._checks import check_map, check_same_hw
 from .base import LossTerm, TermOutput, masked_mean, register_term
+from .reprojection import automask, min_reprojection, stereo_occlusion
 
-__all__ = ["PhotometricLoss", "photometric_error", "photometric_loss"]
+__all__ = ["PhotometricLoss", "PhotometricSelection", "photometric_error", "photometric_loss"]
+
+_IN_FRONT_Z = 1e-3  # metres, as ``project_to_source``: nearer points are behind the source camera
 
 
 CHANNEL_REDUCTIONS = ("mean", "sum")
@@ -57,6 +62,18 @@ def photometric_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Te
     return masked_mean(photometric_error(target, warped, ssim_weight, channel_reduction), valid)
 
 
+class PhotometricSelection(NamedTuple):
+    """What :class:`PhotometricLoss` compared, per source view (stereo first, then temporal).
+
+    errors, masks: per source (B, 1, H, W) error and bool mask of the pixels it counts (in view, and where
+    switched on, not occluded and not auto-masked); with ``min_reprojection`` one entry, the minimum, whose mask
+    is where any source counts.
+    """
+
+    errors: list[torch.Tensor]
+    masks: list[torch.Tensor]
+
+
 @register_term("photometric")
 class PhotometricLoss(LossTerm):
     """L_P = sum_p |I_L^t(p) - W(I_R^t, p')| + |I_L^t(p) - W(I_L^{t-1}, p'')|   (paper, Eq. for L_P)
@@ -71,13 +88,20 @@ class PhotometricLoss(LossTerm):
         intensity_scale: unit of the images' intensities: 1 for [0, 1], 255 for 8-bit grey levels, 1.02 for
             Depth-VO-Feat's 0.004 x grey level.
         channel_reduction: ``"mean"`` or ``"sum"`` over the colour channels.
+        min_reprojection: the per-pixel minimum over the source views instead of the sum of their means
+            (Godard et al. 2019): one mean over the pixels that any source sees.
+        automask: count a pixel only where the warped source matches better than the unwarped one (Godard et al.
+            2019); with ``min_reprojection``, the minimum against the minimum of the unwarped errors.
+        occlusion_mask: drop target pixels hidden in the stereo view (:func:`~.reprojection.stereo_occlusion`).
 
     The paper's weights were found with Depth-VO-Feat's units: intensities x 1.02 summed over the three channels
-    (``intensity_scale=1.02, channel_reduction="sum"``, the shipped configs); docs/losses.md, "Units".
+    (``intensity_scale=1.02, channel_reduction="sum"``, the shipped configs); docs/losses.md, "Units". The three
+    refinements are off in the paper's configs (docs/losses.md, "Photometric refinements").
     """
 
     def __init__(self, stereo: bool = True, temporal: bool = True, ssim_weight: float = 0.0,
-                 intensity_scale: float = 1.0, channel_reduction: str = "mean"):
+                 intensity_scale: float = 1.0, channel_reduction: str = "mean", min_reprojection: bool = False,
+                 automask: bool = False, occlusion_mask: bool = False):
         super().__init__()
         if not (stereo or temporal):
             raise ValueError("PhotometricLoss needs stereo=true or temporal=true (both false leaves nothing to warp)")
@@ -85,10 +109,14 @@ class PhotometricLoss(LossTerm):
             raise ValueError(f"ssim_weight must be in [0, 1], got {ssim_weight}")
         if not intensity_scale > 0:
             raise ValueError(f"intensity_scale must be positive, got {intensity_scale}")
+        if occlusion_mask and not stereo:
+            raise ValueError("PhotometricLoss(occlusion_mask=true) masks the stereo view; it needs stereo=true")
         self.stereo, self.temporal, self.ssim_weight = stereo, temporal, float(ssim_weight)
         if channel_reduction not in CHANNEL_REDUCTIONS:
             raise ValueError(f"channel_reduction must be one of {CHANNEL_REDUCTIONS}, got {channel_reduction!r}")
         self.intensity_scale, self.channel_reduction = float(intensity_scale), channel_reduction
+        self.min_reprojection, self.automask, self.occlusion_mask = (bool(min_reprojection), bool(automask),
+                                                                     bool(occlusion_mask))
 
     def needs(self) -> set[str]:
         names = {"image", "inv_depth", "K"}
@@ -98,23 +126,47 @@ class PhotometricLoss(LossTerm):
             names |= {"image_prev", "T_t_to_prev"}
         return names
 
-    def forward(self, *, image: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,
-                image_stereo: torch.Tensor | None = None, T_stereo: torch.Tensor | None = None,
-                image_prev: torch.Tensor | None = None, T_t_to_prev: torch.Tensor | None = None) -> TermOutput:
+    def _error(self, image: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+        return self.intensity_scale * photometric_error(image, other, self.ssim_weight, self.channel_reduction)
+
+    def select(self, *, image: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,
+               image_stereo: torch.Tensor | None = None, T_stereo: torch.Tensor | None = None,
+               image_prev: torch.Tensor | None = None, T_t_to_prev: torch.Tensor | None = None
+               ) -> PhotometricSelection:
+        """The per-source errors and the masks of the pixels they count (same inputs as ``forward``)."""
         depth = inv_depth_to_depth(inv_depth)
         pairs = []
         if self.stereo:
             pairs.append(("image_stereo", image_stereo, "T_stereo", T_stereo))
         if self.temporal:
             pairs.append(("image_prev", image_prev, "T_t_to_prev", T_t_to_prev))
-        total, pixel_map = image.new_zeros(()), image.new_zeros(depth.shape)
+        errors, masks, identities = [], [], []
         for src_name, src, pose_name, pose in pairs:
             if src is None or pose is None:
                 raise KeyError(f"PhotometricLoss({src_name.split('_')[-1]}=true) needs {src_name!r} and "
                                f"{pose_name!r} in its inputs")
-            warped, valid = inverse_warp(src, depth, pose, K)
-            error = self.intensity_scale * photometric_error(image, warped, self.ssim_weight,
-                                                             self.channel_reduction)
-            total = total + masked_mean(error, valid)
-            pixel_map = pixel_map + error.detach() * valid
+            pixels, points_src, valid = project_to_source(depth, pose, K)
+            errors.append(self._error(image, sample(src, pixels)))
+            if self.occlusion_mask and src_name == "image_stereo":
+                in_front = points_src[:, 2:3] > _IN_FRONT_Z
+                valid = valid & ~stereo_occlusion(pixels, in_front, pose[..., 0, 3].expand(depth.shape[0]))
+            masks.append(valid)
+            if self.automask:
+                identities.append(self._error(image, src).detach())
+        if self.min_reprojection:
+            error, usable = min_reprojection(errors, masks)
+            if self.automask:
+                usable = usable & automask(error, torch.stack(identities).min(0).values)
+            return PhotometricSelection([error], [usable])
+        if self.automask:
+            masks = [m & automask(e, i) for e, m, i in zip(errors, masks, identities, strict=True)]
+        return PhotometricSelection(errors, masks)
+
+    def forward(self, *, image: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,
+                image_stereo: torch.Tensor | None = None, T_stereo: torch.Tensor | None = None,
+                image_prev: torch.Tensor | None = None, T_t_to_prev: torch.Tensor | None = None) -> TermOutput:
+        errors, masks = self.select(image=image, inv_depth=inv_depth, K=K, image_stereo=image_stereo,
+                                    T_stereo=T_stereo, image_prev=image_prev, T_t_to_prev=T_t_to_prev)
+        total = sum(masked_mean(e, m) for e, m in zip(errors, masks, strict=True))
+        pixel_map = sum(e.detach() * m for e, m in zip(errors, masks, strict=True))
         return TermOutput(total, pixel_map)
