@@ -62,3 +62,19 @@ def test_geometry_metrics_by_region_on_the_synthetic_world():
         if m[f"{r}_fraction"] > 0:
             assert {f"{r}_abs_rel", f"{r}_normals_net_mean", f"{r}_normals_from_depth_mean"} <= set(m)
     assert "abs_rel" in m and "low_texture_abs_rel" not in model.geometry_metrics(batch)
+
+
+def test_motion_regions_split_the_valid_pixels_by_the_moving_mask():
+    from selfsup_geo.eval.regions import MOTION_REGIONS, region_masks
+
+    image = torch.rand(1, 3, 8, 10)
+    normals = torch.zeros(1, 3, 8, 10)
+    normals[:, 2] = -1
+    valid = torch.ones(1, 1, 8, 10, dtype=torch.bool)
+    valid[..., 0, :] = False
+    moving = torch.zeros(1, 1, 8, 10, dtype=torch.bool)
+    moving[..., 2:5, 3:7] = True
+    masks = region_masks(image, normals, valid, moving=moving)
+    assert set(MOTION_REGIONS) <= set(masks)
+    assert torch.equal(masks["moving"], moving & valid) and torch.equal(masks["static"], ~moving & valid)
+    assert "moving" not in region_masks(image, normals, valid)

@@ -137,6 +137,8 @@ def ablation(argv: list[str]) -> int:
     parser.add_argument("--num-test", type=int, help="test images (overrides the preset)")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmark/ablation"))
+    parser.add_argument("--reference", help="the loss the paired differences are taken against (default: the "
+                        "tuned baseline, else baseline)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (after --)")
     args = parser.parse_args(argv)
     budget = PRESETS["quick" if args.quick else args.preset]
@@ -152,6 +154,8 @@ def ablation(argv: list[str]) -> int:
         budget = budget.replace(num_test=args.num_test)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.reference is not None and args.reference not in args.losses:
+        parser.error(f"--reference {args.reference!r} must be one of --losses {args.losses}")
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[int, dict[str, float]]] = {loss: {} for loss in args.losses}
     for seed in args.seeds:  # seed-major: a partial ablation still compares every loss on the same seeds
@@ -163,8 +167,8 @@ def ablation(argv: list[str]) -> int:
             print(f"[ablation] {loss} seed {seed}: abs_rel {r['abs_rel']:.4f} "
                   f"normals_from_depth_mean {r.get('normals_from_depth_mean', math.nan):.2f} "
                   f"({r.get('train_seconds', math.nan):.0f} s)", flush=True)
-            write_results(args.out, results, _header(budget, args.overrides), list(args.overrides))
-    print(write_results(args.out, results, _header(budget, args.overrides), list(args.overrides)))
+            write_results(args.out, results, _header(budget, args.overrides), list(args.overrides), args.reference)
+    print(write_results(args.out, results, _header(budget, args.overrides), list(args.overrides), args.reference))
     return 0
 
 

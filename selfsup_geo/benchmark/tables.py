@@ -9,7 +9,7 @@ import math
 import statistics
 from pathlib import Path
 
-from ..eval.regions import REGIONS
+from ..eval.regions import MOTION_REGIONS, REGIONS
 from ..lightning.curves import plot_curves, read_curves
 
 __all__ = ["LOSS_LABELS", "format_tables", "plot_ablation_curves", "write_results"]
@@ -52,8 +52,13 @@ def _cell(values: list[float], digits: int = 3) -> str:
     return "n/a" if math.isnan(mean) else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def _baseline_of(results: Results) -> str | None:
-    """The row the paired differences are taken against: a tuned baseline if there is one, else the paper's."""
+def _baseline_of(results: Results, reference: str | None = None) -> str | None:
+    """The row the paired differences are taken against: ``reference`` if given, else a tuned baseline if there is
+    one, else the paper's."""
+    if reference is not None:
+        if reference not in results:
+            raise ValueError(f"--reference {reference!r} is not one of the losses {list(results)}")
+        return reference
     return next((k for k in results if k.startswith("tuned_baseline")), "baseline" if "baseline" in results else None)
 
 
@@ -61,8 +66,9 @@ def _paired(runs: dict[int, dict[str, float]], base: dict[int, dict[str, float]]
     return [runs[s][key] - base[s][key] for s in sorted(set(runs) & set(base)) if key in runs[s] and key in base[s]]
 
 
-def format_tables(results: Results) -> str:
-    """Markdown tables in the layout of the paper's Tables I and II (mean ± std over seeds), and paired deltas."""
+def format_tables(results: Results, reference: str | None = None) -> str:
+    """Markdown tables in the layout of the paper's Tables I and II (mean ± std over seeds), and paired deltas
+    against ``reference`` (default: the tuned baseline, else the baseline)."""
     seeds = sorted({s for runs in results.values() for s in runs})
     lines = [f"Seeds: {', '.join(map(str, seeds))}. Cells: mean ± sample std over seeds.", "",
              "**Table I (depth)** — lower is better for abs_rel..rmse_log, higher for the accuracies", "",
@@ -79,7 +85,7 @@ def format_tables(results: Results) -> str:
                 continue
             cells = [_cell(v, d) for v, d in zip(values, [2, 2, 3, 3, 3])]
             lines.append(f"| {label(loss)} | {name} | " + " | ".join(cells) + " |")
-    base_name = _baseline_of(results)
+    base_name = _baseline_of(results, reference)
     if base_name and len(results) > 1:
         lines += ["", (f"**Paired differences against {label(base_name)}** (same seed; negative = lower than the "
                        "baseline; `wins` = seeds where the method is better)"), "",
@@ -103,31 +109,36 @@ def format_tables(results: Results) -> str:
     if net_vs_depth:
         lines += ["", "**NormalNet against normals from depth** (same run; negative = NormalNet better)", "",
                   "| Method | Δ mean error (deg) | runs where NormalNet is better |", "|---|---|---|", *net_vs_depth]
-    lines += format_region_table(results)
+    lines += format_region_table(results, reference=reference)
+    lines += format_region_table(results, MOTION_REGIONS, MOTION_TITLE, reference)
     return "\n".join(lines)
 
 
-def format_region_table(results: Results) -> list[str]:
-    """abs_rel by region (low-texture / textured x tilted / fronto-parallel), and its paired difference."""
-    if not any(f"{REGION_COLUMNS[0]}_abs_rel" in r for runs in results.values() for r in runs.values()):
+REGION_TITLE = ("**abs_rel by region** (tilted: true normal > 30° from fronto-parallel; low texture: blurred image "
+                "gradient < 0.01 per pixel)")
+MOTION_TITLE = "**abs_rel on moving and static pixels** (the moving street: pixels of cars that move on their own)"
+
+
+def format_region_table(results: Results, columns: tuple[str, ...] = REGION_COLUMNS,
+                        title: str = REGION_TITLE, reference: str | None = None) -> list[str]:
+    """abs_rel by region (default: low-texture / textured x tilted / fronto-parallel), and its paired difference."""
+    if not any(f"{columns[0]}_abs_rel" in r for runs in results.values() for r in runs.values()):
         return []
     shares = [_mean_std([r.get(f"{c}_fraction") for runs in results.values() for r in runs.values()])[0]
-              for c in REGION_COLUMNS]
-    title = ("**abs_rel by region** (tilted: true normal > 30° from fronto-parallel; low texture: blurred image "
-             "gradient < 0.01 per pixel)")
+              for c in columns]
     lines = ["", title, "",
-             "| Method | " + " | ".join(REGION_COLUMNS) + " |", "|---" * (len(REGION_COLUMNS) + 1) + "|",
+             "| Method | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|",
              "| share of pixels | " + " | ".join(f"{x:.3f}" for x in shares) + " |"]
     for loss, runs in results.items():
         lines.append(f"| {label(loss)} | " + " | ".join(_cell([r.get(f"{c}_abs_rel") for r in runs.values()])
-                                                        for c in REGION_COLUMNS) + " |")
-    base_name = _baseline_of(results)
+                                                        for c in columns) + " |")
+    base_name = _baseline_of(results, reference)
     if base_name:
         lines += ["", f"Paired Δ abs_rel by region against {label(base_name)} (negative = better):", "",
-                  "| Method | " + " | ".join(REGION_COLUMNS) + " |", "|---" * (len(REGION_COLUMNS) + 1) + "|"]
+                  "| Method | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
         for loss, runs in results.items():
             if loss != base_name:
-                cells = [_cell(_paired(runs, results[base_name], f"{c}_abs_rel")) for c in REGION_COLUMNS]
+                cells = [_cell(_paired(runs, results[base_name], f"{c}_abs_rel")) for c in columns]
                 lines.append(f"| {label(loss)} | " + " | ".join(cells) + " |")
     return lines
 
@@ -145,8 +156,8 @@ def plot_ablation_curves(out: Path, results: Results) -> Path | None:
     return plot_curves(runs, out / "curves.png", title=f"validation curves, {out}")
 
 
-def write_results(out: Path, results: Results, header: str, extra: list[str]) -> str:
-    tables = format_tables(results)
+def write_results(out: Path, results: Results, header: str, extra: list[str], reference: str | None = None) -> str:
+    tables = format_tables(results, reference)
     (out / "tables.md").write_text(header + tables + "\n")
     (out / "results.json").write_text(json.dumps({"header": header, "extra": extra, "results": results}, indent=2))
     keys = sorted({k for runs in results.values() for r in runs.values() for k in r})

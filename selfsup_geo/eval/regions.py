@@ -11,7 +11,9 @@ camera). :func:`region_masks` splits the pixels with ground truth accordingly:
   ``textured`` is the rest;
 - ``tilted``: the true normal is more than ``tilt_deg`` (30) degrees from the fronto-parallel (0, 0, -1);
   ``fronto`` is the rest;
-- and their four intersections (``low_texture_tilted`` ...).
+- and their four intersections (``low_texture_tilted`` ...);
+- where the sample says which pixels move on their own (the moving street, ``moving_mask``): ``moving`` and
+  ``static`` (:data:`MOTION_REGIONS`), where photometric consistency with the ego motion is wrong.
 """
 
 from __future__ import annotations
@@ -24,10 +26,11 @@ from kornia.filters import gaussian_blur2d, spatial_gradient
 
 from .metrics import angular_error_deg, compute_depth_metrics
 
-__all__ = ["REGIONS", "region_masks", "region_metrics", "tilt_from_fronto_parallel_deg"]
+__all__ = ["MOTION_REGIONS", "REGIONS", "region_masks", "region_metrics", "tilt_from_fronto_parallel_deg"]
 
 REGIONS = ("low_texture", "textured", "tilted", "fronto", "low_texture_tilted", "low_texture_fronto",
            "textured_tilted", "textured_fronto")
+MOTION_REGIONS = ("moving", "static")
 
 
 def tilt_from_fronto_parallel_deg(normals: torch.Tensor) -> torch.Tensor:
@@ -42,13 +45,16 @@ def texture_magnitude(image: torch.Tensor) -> torch.Tensor:
 
 
 def region_masks(image: torch.Tensor, normals_gt: torch.Tensor, valid: torch.Tensor,
-                 texture_threshold: float = 0.01, tilt_deg: float = 30.0) -> dict[str, torch.Tensor]:
-    """(B, 1, H, W) bool masks of :data:`REGIONS`, each within ``valid``.
+                 texture_threshold: float = 0.01, tilt_deg: float = 30.0,
+                 moving: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """(B, 1, H, W) bool masks of :data:`REGIONS` (and :data:`MOTION_REGIONS` when ``moving`` is given), each
+    within ``valid``.
 
     Args:
         image: (B, 3, H, W) reference image in [0, 1].
         normals_gt: (B, 3, H, W) true unit normals.
         valid: (B, 1, H, W) bool, pixels with ground truth.
+        moving: (B, 1, H, W) bool, pixels whose surface moves independently of the static world, or None.
     """
     if not (texture_threshold > 0 and 0 < tilt_deg < 90 and math.isfinite(texture_threshold)):
         raise ValueError(f"texture_threshold must be > 0 and tilt_deg in (0, 90), got {texture_threshold}, "
@@ -60,20 +66,25 @@ def region_masks(image: torch.Tensor, normals_gt: torch.Tensor, valid: torch.Ten
     for t in ("low_texture", "textured"):
         for g in ("tilted", "fronto"):
             masks[f"{t}_{g}"] = base[t] & base[g]
+    if moving is not None:
+        moving = moving.bool()
+        masks.update(moving=moving, static=~moving)
     return {k: m & valid for k, m in masks.items()}
 
 
 def region_metrics(image: torch.Tensor, normals_gt: torch.Tensor, gt: torch.Tensor, depth: torch.Tensor,
-                   valid: torch.Tensor, sources: dict[str, torch.Tensor]) -> dict[str, float]:
+                   valid: torch.Tensor, sources: dict[str, torch.Tensor],
+                   moving: torch.Tensor | None = None) -> dict[str, float]:
     """One image's depth abs_rel / a1 and normals' mean angular errors within each region of :func:`region_masks`,
     and each region's share of the valid pixels (``<region>_fraction``).
 
     Args:
         image, normals_gt: (1, 3, H, W); gt, depth: (1, 1, H, W) depths in metres; valid: (1, 1, H, W) bool;
         sources: name -> (1, 3, H, W) predicted normals (e.g. ``normals_net``, ``normals_from_depth``).
+        moving: (1, 1, H, W) bool or None, see :func:`region_masks`.
     """
     out = {}
-    for region, mask in region_masks(image, normals_gt, valid).items():
+    for region, mask in region_masks(image, normals_gt, valid, moving=moving).items():
         out[f"{region}_fraction"] = float(mask.sum() / valid.sum().clamp_min(1))
         if mask.any():
             m = compute_depth_metrics(gt[mask], depth[mask])

@@ -216,7 +216,8 @@ class SelfSupGeoModule(L.LightningModule):
                 ``self(image)`` would give, so the nets do not run a second time.
             by_region: also ``<region>_abs_rel``, ``<region>_a1``, ``<region>_<normals>_mean`` and
                 ``<region>_fraction`` for the regions of :func:`selfsup_geo.eval.regions.region_masks`
-                (low-texture / textured, tilted / fronto-parallel; needs ``normals_gt``).
+                (low-texture / textured, tilted / fronto-parallel; needs ``normals_gt``), and moving / static
+                where the batch has ``moving_mask``.
         """
         pred = self._full_resolution(batch["image"], predictions)
         depth = pred["depth"].float().clamp(self.min_depth, self.max_depth)
@@ -238,9 +239,10 @@ class SelfSupGeoModule(L.LightningModule):
                         per_image[b].update({f"{name}_{k}": v for k, v in m.items()})
             if by_region:
                 for b, metrics in enumerate(per_image):
+                    moving = batch["moving_mask"][b:b + 1] if "moving_mask" in batch else None
                     metrics.update(region_metrics(batch["image"][b:b + 1], batch["normals_gt"][b:b + 1], gt[b:b + 1],
                                                    depth[b:b + 1], valid[b:b + 1], {k: v[b:b + 1] for k, v in
-                                                                                     sources.items()}))
+                                                                                     sources.items()}, moving))
         keys = sorted({k for d in per_image for k in d})
         return {k: sum(d[k] for d in per_image if k in d) / max(1, sum(k in d for d in per_image)) for k in keys}
 

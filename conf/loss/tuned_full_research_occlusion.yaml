@@ -1,0 +1,8 @@
+# tuned_full_research with the photometric refinement(s) of docs/losses.md "Photometric refinements" switched on,
+# for measuring what each is worth on the moving street (docs/benchmarks.md).
+defaults:
+  - tuned_full_research
+  - _self_
+
+terms:
+  photometric: {occlusion_mask: true}
