@@ -15,6 +15,10 @@ noise_std: 0.01
 exposure_jitter: 0.05   # gain in [1 - j, 1 + j]
 frames_per_scene: 1     # consecutive samples per drive; 1 = a new street every sample
 num_prev_frames: 1      # previous stereo pairs per sample (t-1 only)
+# Moving cars (docs/data.md, "Moving cars"): p in [0, 1]; each driving lane of a street moves with probability p and
+# with probability p a lead car moves with the camera; adds moving_mask, moving_id, scene_flow to the batch.
+# 0: the static world, samples bit for bit as without the option. Try 0.5 to measure motion handling.
+moving_cars: 0.0
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
 # job and worker; bit for bit the same tensors. 0.64 MB per sample at 128x416: 1.3 GB for the 2000 training samples.

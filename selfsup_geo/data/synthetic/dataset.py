@@ -25,6 +25,7 @@ from ...geometry import stereo_transform
 from ..loading import SplitDataModule
 from .cache import RenderCache, cache_key, code_version
 from .camera import BASELINE, kitti_intrinsics
+from .traffic import check_moving_cars, scene_flow
 from .world import SyntheticWorld
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
@@ -62,6 +63,9 @@ class SyntheticStreetDataset(Dataset):
             so it is fixed per sample (epoch-independent).
         sensor_effects: per-image exposure gain and Gaussian noise, keyed on (scene, frame, camera).
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
+        moving_cars: p in [0, 1], traffic (``traffic``; docs/data.md, "Moving cars"): each driving lane of a street
+            moves with probability p, and with probability p a lead car moves with the camera. 0 (default): the
+            static world, samples as without the option; > 0 adds the keys moving_mask, moving_id, scene_flow.
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
@@ -74,7 +78,9 @@ class SyntheticStreetDataset(Dataset):
         depth_gt (1,H,W) z-depth, 0 = sky; normals_gt (3,H,W) unit, camera frame, facing the camera, 0 = sky;
         depth_gt_prev (1,H,W), normals_gt_prev (3,H,W): the same at t-1 (in camera t-1);
         for j = 2..num_prev_frames: image_prev_{j}, image_prev_{j}_stereo, pose_gt_{j} (T_t_to_(t-j)),
-        depth_gt_prev_{j}, normals_gt_prev_{j}.
+        depth_gt_prev_{j}, normals_gt_prev_{j};
+        with moving_cars > 0: moving_mask (1,H,W) bool, moving_id (1,H,W) int64 (0 static, k the k-th moving car),
+        scene_flow (3,H,W) float32 m, camera t: X_t(p) - X_(t-1)(same material point), 0 on the static world.
     """
 
     def __init__(
@@ -91,6 +97,7 @@ class SyntheticStreetDataset(Dataset):
         noise_std: float = 0.01,
         exposure_jitter: float = 0.05,
         cache_dir: str | os.PathLike | None = None,
+        moving_cars: float = 0.0,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -107,6 +114,7 @@ class SyntheticStreetDataset(Dataset):
         self.exposure_jitter = _non_negative("exposure_jitter", exposure_jitter)
         if self.exposure_jitter >= 1:
             raise ValueError(f"exposure_jitter must be below 1, got {exposure_jitter!r}")
+        self.moving_cars = check_moving_cars(moving_cars)
         self.K = kitti_intrinsics(self.height, self.width)
         self.T_stereo = stereo_transform(BASELINE)[0].double().numpy()
         if cache_dir is not None and not isinstance(cache_dir, (str, os.PathLike)):
@@ -115,7 +123,7 @@ class SyntheticStreetDataset(Dataset):
         options = {
             "seed": self.seed, "frames_per_scene": self.frames_per_scene, "num_prev_frames": self.num_prev_frames,
             "sensor_effects": self.sensor_effects, "noise_std": self.noise_std,
-            "exposure_jitter": self.exposure_jitter,
+            "exposure_jitter": self.exposure_jitter, "moving_cars": self.moving_cars,
         }  # fmt: skip
         self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION)
         self.cache = None
@@ -138,7 +146,7 @@ class SyntheticStreetDataset(Dataset):
 
     def world(self, index: int) -> SyntheticWorld:
         """The stretch of street that sample ``index`` sees (for extra renders, e.g. the right view's depth)."""
-        return SyntheticWorld.for_frames(self.scene_key(index), self.frames(index))
+        return SyntheticWorld.for_frames(self.scene_key(index), self.frames(index), self.moving_cars)
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         index = self._check(index)
@@ -146,7 +154,10 @@ class SyntheticStreetDataset(Dataset):
         colour_map = self._augmentation(index) if self.augment else None
         sample: dict[str, torch.Tensor] = {"K": _tensor(self.K), "T_stereo": _tensor(self.T_stereo)}
         for name, array in arrays.items():
-            if array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], then augmentation
+            if name == "moving_id":  # (H,W) uint8: 0 static, k the k-th moving car
+                sample["moving_mask"] = torch.from_numpy(array[None] > 0)
+                sample[name] = torch.from_numpy(array[None].astype(np.int64))
+            elif array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], augmented
                 image = array.transpose(2, 0, 1).astype(np.float32, order="C")
                 image /= np.float32(255)  # k / 255, correctly rounded
                 sample[name] = _tensor(image if colour_map is None else colour_map(image))
@@ -161,8 +172,9 @@ class SyntheticStreetDataset(Dataset):
         poses = [world.camera_pose(f) for f in frames]
         arrays: dict[str, np.ndarray] = {}
         for j, (frame, pose) in enumerate(zip(frames, poses)):
-            left = world.render(pose, self.K, self.height, self.width)
-            right = world.render(self.T_stereo @ pose, self.K, self.height, self.width)
+            now = world.at(frame)  # the moving cars where they are at this frame (the world itself if static)
+            left = now.render(pose, self.K, self.height, self.width)
+            right = now.render(self.T_stereo @ pose, self.K, self.height, self.width)
             suffix = _suffix(j)
             for cam, view in ((0, left), (1, right)):
                 image = self._sensor(view.image.transpose(2, 0, 1), key, frame, cam)  # (3,H,W), contiguous
@@ -171,6 +183,9 @@ class SyntheticStreetDataset(Dataset):
             arrays["normals_gt" + suffix] = _float32(left.normals.transpose(2, 0, 1))
             if j >= 1:
                 arrays["pose_gt" if j == 1 else f"pose_gt_{j}"] = _float32(pose @ np.linalg.inv(poses[0]))
+            if j == 0 and world.traffic is not None:
+                flow, arrays["moving_id"] = scene_flow(world.traffic, left, pose, self.K, frame, frames[1])
+                arrays["scene_flow"] = flow
         return arrays
 
     def _layout(self) -> dict[str, tuple[tuple[int, ...], str]]:
@@ -184,6 +199,8 @@ class SyntheticStreetDataset(Dataset):
             layout["normals_gt" + suffix] = ((3, H, W), "float32")
             if j >= 1:
                 layout["pose_gt" if j == 1 else f"pose_gt_{j}"] = ((4, 4), "float32")
+            if j == 0 and self.moving_cars > 0:
+                layout["moving_id"], layout["scene_flow"] = ((H, W), "uint8"), ((3, H, W), "float32")
         return layout
 
     def _check(self, index: int) -> int:
@@ -266,6 +283,7 @@ class SyntheticDataModule(SplitDataModule):
         num_prev_frames: int = 1,
         pin_memory: bool | None = None,
         cache_dir: str | os.PathLike | None = None,
+        moving_cars: float = 0.0,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -275,7 +293,7 @@ class SyntheticDataModule(SplitDataModule):
         common = {
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
-            "exposure_jitter": exposure_jitter, "cache_dir": cache_dir,
+            "exposure_jitter": exposure_jitter, "cache_dir": cache_dir, "moving_cars": moving_cars,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, **common)

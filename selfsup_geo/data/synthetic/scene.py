@@ -163,8 +163,14 @@ def street_base(layout: StreetLayout) -> Primitives:
     return b.build()
 
 
-def generate_block(layout: StreetLayout, key: Sequence[int], block: int) -> Primitives:
-    """Street furniture of block ``block`` (z in [12 block, 12 block + 12)): buildings, cars, trees, poles."""
+def generate_block(
+    layout: StreetLayout, key: Sequence[int], block: int, road_cars: list[tuple[int, int]] | None = None
+) -> Primitives:
+    """Street furniture of block ``block`` (z in [12 block, 12 block + 12)): buildings, cars, trees, poles.
+
+    ``road_cars``, if given, gets the rows [start, end) of the block's car standing in the oncoming lane (if any):
+    the one that ``traffic`` may set driving. The primitives are the same with or without it.
+    """
     rng = np.random.default_rng([*key, 1, block + _BLOCK_OFFSET])
     b = _Builder()
     z0 = block * BLOCK_LENGTH
@@ -186,7 +192,10 @@ def generate_block(layout: StreetLayout, key: Sequence[int], block: int) -> Prim
     oncoming = layout.lane_x - _uniform(rng, 3.1, 3.4)
     left_limit = -layout.road_half_width + (2.2 if layout.parking[0] else 0.0)
     if oncoming - 1.0 > left_limit and rng.random() < 0.3:
+        start = len(b.rows)
         _car(b, rng, oncoming, z0 + _uniform(rng, 0, BLOCK_LENGTH))
+        if road_cars is not None:
+            road_cars.append((start, len(b.rows)))
     return b.build()
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterable, Sequence
 from typing import NamedTuple
@@ -13,6 +14,7 @@ from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, s
 from .render import _CLOUD, _HORIZON, _ZENITH, Rendering
 from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
 from .textures import Fbm
+from .traffic import Traffic, build_traffic, check_moving_cars
 
 VIEW_DISTANCE = 150.0  # m of street generated ahead of the cameras
 
@@ -50,7 +52,9 @@ class SyntheticWorld:
     """A street scene, a pure function of ``key``; the stretch z in ``z_range`` (world metres) is materialised.
 
     The street is endless: stretches of the same key agree wherever they overlap (blocks are generated
-    independently). ``camera_pose(frame)`` follows the scene's ego drive; ``z_range=None`` covers frame 0.
+    independently). ``camera_pose(frame)`` follows the scene's ego drive; ``z_range=None`` covers ``frames`` (None:
+    frame 0). ``moving_cars`` > 0 adds traffic (``traffic``, docs/data.md "Moving cars") for the views at ``frames``:
+    the world holds the cars at frame 0, ``at(frame)`` moves them; 0 (default) is the static world.
 
     Example:
         >>> from selfsup_geo.data.synthetic import SyntheticWorld, kitti_intrinsics
@@ -60,27 +64,63 @@ class SyntheticWorld:
         ((128, 416, 3), (128, 416), (128, 416, 3))
     """
 
-    def __init__(self, key: int | Sequence[int] = 0, z_range: tuple[float, float] | None = None) -> None:
+    def __init__(
+        self,
+        key: int | Sequence[int] = 0,
+        z_range: tuple[float, float] | None = None,
+        moving_cars: float = 0.0,
+        frames: Iterable[float] | None = None,
+    ) -> None:
         self.key = (key,) if isinstance(key, int) else tuple(int(k) for k in key)
         if any(k < 0 for k in self.key):
             raise ValueError(f"key must hold non-negative integers, got {self.key}")
+        self.moving_cars = check_moving_cars(moving_cars)
+        self.frames = [0.0] if frames is None else [float(f) for f in frames]
+        if not self.frames:
+            raise ValueError("frames must name at least one frame, got none")
         self.layout = StreetLayout.sample(self.key)
         if z_range is None:
-            z_range = self.z_range_for(self.layout, [0])
+            z_range = self.z_range_for(self.layout, self.frames)
         z_min, z_max = z_range
         if not z_max > z_min:
             raise ValueError(f"z_range must be (z_min, z_max) with z_max > z_min, got {z_range}")
         blocks = range(math.floor(z_min / BLOCK_LENGTH), math.floor(z_max / BLOCK_LENGTH) + 1)
         self.z_range = (float(z_min), float(z_max))
-        self.primitives = Primitives.concat(
-            [street_base(self.layout)] + [generate_block(self.layout, self.key, b) for b in blocks]
-        )
+        # Traffic (moving_cars > 0, ``traffic``): the rows of the cars standing in the oncoming lane, which may drive.
+        road_cars: list[tuple[int, int]] | None = [] if self.moving_cars > 0 else None
+        parts, n = [street_base(self.layout)], 0
+        for b in blocks:
+            n += len(parts[-1])
+            found: list[tuple[int, int]] = []
+            parts.append(generate_block(self.layout, self.key, b, found))
+            if road_cars is not None:
+                road_cars += [(n + start, n + end) for start, end in found]
+        self.primitives = Primitives.concat(parts)
+        self.traffic: Traffic | None = None
+        if road_cars is not None:
+            cars, self.traffic = build_traffic(self.layout, self.key, self.moving_cars, self.primitives, road_cars,
+                                               blocks, self.frames)  # fmt: skip
+            self.primitives = Primitives.concat([self.primitives, cars])
+        self._reference = self.primitives
 
     @classmethod
-    def for_frames(cls, key: int | Sequence[int], frames: Iterable[float]) -> SyntheticWorld:
+    def for_frames(
+        cls, key: int | Sequence[int], frames: Iterable[float], moving_cars: float = 0.0
+    ) -> SyntheticWorld:
         """The stretch seen from the cameras at ``frames`` of the drive (from just behind to VIEW_DISTANCE ahead)."""
         key = (key,) if isinstance(key, int) else tuple(key)
-        return cls(key, cls.z_range_for(StreetLayout.sample(key), frames))
+        frames = list(frames)
+        return cls(key, cls.z_range_for(StreetLayout.sample(key), frames), moving_cars, frames)
+
+    def at(self, frame: float) -> SyntheticWorld:
+        """The world at ``frame`` of the drive: every moving car (``traffic``) where it is then; ``self`` for a static
+        world. The world itself holds the cars at frame 0. Render and intersect the views of a frame with it."""
+        if self.traffic is None:
+            return self
+        self._tables  # noqa: B018 - made once, then shared by the copies
+        moved = copy.copy(self)
+        moved.primitives = self.traffic.apply(self._reference, frame)
+        return moved  # shares the shading tables: they do not depend on positions
 
     @staticmethod
     def z_range_for(layout: StreetLayout, frames: Iterable[float]) -> tuple[float, float]:
