@@ -3,6 +3,7 @@ should fail here rather than in front of the next person who measures."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -48,3 +49,32 @@ def test_sweep_report_tabulates_finished_unfinished_and_failed_trials(tmp_path):
     lines = [line for line in text.splitlines() if line.startswith("| ") and line[2].isdigit()]
     assert [line.split(" | ")[0] for line in lines] == ["| 0", "| 2", "| 1"]  # best first, failed last
     assert "failed" in lines[-1] and (tmp_path / "trials.csv").exists() and (tmp_path / "trials.png").exists()
+
+
+@pytest.mark.slow
+def test_gpu_bench_cpu_smoke_runs_every_section(tmp_path):
+    """The device script (benchmarks/gpu_check.sh runs it on an accelerator) end to end on the CPU, tiny: both
+    precisions in both memory formats, a larger batch, the data check's two passes, DDP over gloo with 2 ranks."""
+    out = tmp_path / "gpu_bench.json"
+    text = _run("gpu_bench.py", "--device", "cpu", "--model", "small", "--size", "64x192", "--batch", "2",
+                "--steps", "2", "--warmup", "0", "--channels-last", "both", "--goal-batches", "4",
+                "--workers", "1", "--data-seconds", "1", "--data-samples", "6", "--cache-dir", str(tmp_path / "cache"),
+                "--ddp-procs", "2", "--ddp-steps", "1", "--ddp-seconds", "200", "--json", str(out))
+    for heading in ("## Precisions and memory formats", "## channels_last / contiguous", "## Larger batches",
+                    "## Data check", "## DDP on one node", "## Goal"):
+        assert heading in text
+    assert "| bf16 | channels_last |" in text and "| fp32 | contiguous |" in text
+    assert "data is not the limit" in text or "data is the limit" in text
+    report = json.loads(out.read_text())
+    assert report["complete"] and report["args"]["model"] == "small" and report["torch"]
+    assert {(r["precision"], r["memory_format"]) for r in report["compute"]} == {
+        (p, f) for p in ("fp32", "bf16") for f in ("contiguous", "channels_last")}
+    assert [r["precision"] for r in report["channels_last_ratio"]] == ["fp32", "bf16"]
+    assert report["goal_batches"][0]["batch"] == 4 and "train_samples_per_s" in report["goal_batches"][0]
+    data = report["data"]
+    assert data["cache_misses"] == 0 and data["render"]["batches"] >= 1
+    assert data["cache"]["batches"] == data["render"]["batches"]
+    assert not any((tmp_path / "cache").iterdir())  # the temporary cache is gone
+    ddp = report["ddp"]
+    assert [g["procs"] for g in ddp["groups"]] == [1, 2] and all("error" not in g for g in ddp["groups"])
+    assert ddp["scaling"] > 0 and report["goal"]["goal_samples_per_s"] == 1000
