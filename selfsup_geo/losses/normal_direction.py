@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+from kornia.filters import box_blur
 
 from ..geometry import inv_depth_to_depth, normals_from_depth
 from ..geometry._checks import check_map, check_same_hw
@@ -11,9 +12,13 @@ from .base import LossTerm, TermOutput, register_term
 __all__ = ["NormalDirection", "normal_direction"]
 
 
-def _normal_direction(normals, inv_depth, K, detach_target):
+def _normal_direction(normals, inv_depth, K, detach_target, target_blur=0):
     check_map("normals", normals, 3)
     check_same_hw(normals=normals, inv_depth=inv_depth)
+    if target_blur:
+        # A box filter of the inverse depth keeps a plane exactly (1/D is affine in the pixel on a plane) and
+        # averages pixel-to-pixel roughness away before it is differentiated.
+        inv_depth = box_blur(inv_depth, (2 * target_blur + 1, 2 * target_blur + 1), border_type="replicate")
     target = normals_from_depth(inv_depth_to_depth(inv_depth), K.to(normals.dtype))
     if detach_target:
         target = target.detach()
@@ -45,11 +50,16 @@ class NormalDirection(LossTerm):
 
     Args:
         detach_target: stop the gradient into DepthNet through the computed normals.
+        target_blur: radius r in pixels of a (2r+1)^2 box filter of the inverse depth before ``N_c`` is computed
+            from it (0 = the paper). A trained depth is rough from pixel to pixel, and its normals, which
+            difference it, lie almost across the line of sight (docs/benchmarks.md); the filter keeps planes.
     """
 
-    def __init__(self, detach_target: bool = False):
+    def __init__(self, detach_target: bool = False, target_blur: int = 0):
         super().__init__()
-        self.detach_target = bool(detach_target)
+        if isinstance(target_blur, bool) or int(target_blur) != target_blur or target_blur < 0:
+            raise ValueError(f"target_blur must be a non-negative integer (pixels), got {target_blur!r}")
+        self.detach_target, self.target_blur = bool(detach_target), int(target_blur)
 
     def forward(self, *, normals, inv_depth, K) -> TermOutput:
-        return TermOutput(*_normal_direction(normals, inv_depth, K, self.detach_target))
+        return TermOutput(*_normal_direction(normals, inv_depth, K, self.detach_target, self.target_blur))
