@@ -274,3 +274,31 @@ def test_persistent_workers_fill_and_read_the_cache(tmp_path):
             assert_same(a, b)
         assert len(list(dm.train_set.cache.directory.glob("*.zip"))) == 4
     assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_cache_admin_prunes_only_stale_key_directories(tmp_path, capsys):
+    import json
+
+    from selfsup_geo.data.cache_admin import key_directories, main, prune_stale
+    from selfsup_geo.data.synthetic.cache import FORMAT_VERSION
+    from selfsup_geo.data.synthetic.dataset import CODE_VERSION
+
+    def make(name, meta):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "0000000.zip").write_bytes(b"x" * 100)
+        if meta is not None:
+            (d / "key.json").write_text(json.dumps(meta))
+        return d
+
+    current = make("train-8x8-aaa", {"code_version": CODE_VERSION, "format": FORMAT_VERSION})
+    old_code = make("train-8x8-bbb", {"code_version": "0" * 64, "format": FORMAT_VERSION})
+    old_format = make("train-8x8-ccc", {"code_version": CODE_VERSION, "format": FORMAT_VERSION + 1})
+    unknown = make("train-8x8-ddd", None)
+    status = {d.path.name: d.status for d in key_directories(tmp_path, CODE_VERSION, FORMAT_VERSION)}
+    assert status == {"train-8x8-aaa": "current", "train-8x8-bbb": "stale", "train-8x8-ccc": "stale",
+                      "train-8x8-ddd": "unknown"}
+    assert len(prune_stale(tmp_path, CODE_VERSION, FORMAT_VERSION, dry_run=True)) == 2 and old_code.exists()
+    assert main(["--root", str(tmp_path), "--prune"]) == 0
+    assert "2 stale directories, freed" in capsys.readouterr().out
+    assert current.exists() and unknown.exists() and not old_code.exists() and not old_format.exists()
