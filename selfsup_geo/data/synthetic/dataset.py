@@ -63,9 +63,8 @@ class SyntheticStreetDataset(Dataset):
             so it is fixed per sample (epoch-independent).
         sensor_effects: per-image exposure gain and Gaussian noise, keyed on (scene, frame, camera).
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
-        moving_cars: p in [0, 1], traffic (``traffic``; docs/data.md, "Moving cars"): each driving lane of a street
-            moves with probability p, and with probability p a lead car moves with the camera. 0 (default): the
-            static world, samples as without the option; > 0 adds the keys moving_mask, moving_id, scene_flow.
+        moving_cars: p in [0, 1]: each driving lane moves, and a lead car moves with the camera, with probability p
+            (``traffic``; docs/data.md, "Moving cars"). 0 (default): the static world; > 0 adds the keys below.
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
