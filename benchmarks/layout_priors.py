@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 from pathlib import Path
 
 import torch
 
 from selfsup_geo.data import SyntheticStreetDataset
+from selfsup_geo.data.cache_admin import default_cache_root
 from selfsup_geo.eval.metrics import compute_depth_metrics, compute_normal_metrics
 from selfsup_geo.geometry import normals_from_depth
 
@@ -53,7 +53,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     H, W = (int(x) for x in args.size.lower().split("x"))
-    cache = os.environ.get("SELFSUP_GEO_CACHE", os.path.expanduser("~/.cache/selfsup_geo/render")) or None
+    cache = default_cache_root()
     train = SyntheticStreetDataset("train", max(args.train, 1), H, W, seed=args.seed, cache_dir=cache)
     test = SyntheticStreetDataset("test", args.test, H, W, seed=args.seed, cache_dir=cache)
     prior_normals, prior_depth = location_priors(train, args.train)

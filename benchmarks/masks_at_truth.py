@@ -12,11 +12,11 @@ removes: a good mask removes the pixels with large error and little else.
 from __future__ import annotations
 
 import argparse
-import os
 
 import torch
 
 from selfsup_geo.data import SyntheticStreetDataset
+from selfsup_geo.data.cache_admin import default_cache_root
 from selfsup_geo.losses import PhotometricLoss
 
 
@@ -28,7 +28,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     H, W = (int(x) for x in args.size.lower().split("x"))
-    cache = os.environ.get("SELFSUP_GEO_CACHE", os.path.expanduser("~/.cache/selfsup_geo/render")) or None
+    cache = default_cache_root()
     data = SyntheticStreetDataset("test", args.samples, H, W, seed=0, sensor_effects=False, cache_dir=cache,
                                   moving_cars=args.moving_cars)
     cases = {  # name: (term without the mask, term with it, view index)

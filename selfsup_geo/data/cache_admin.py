@@ -22,7 +22,7 @@ import shutil
 from pathlib import Path
 from typing import NamedTuple
 
-__all__ = ["KeyDirectory", "key_directories", "prune_stale"]
+__all__ = ["KeyDirectory", "default_cache_root", "key_directories", "prune_stale"]
 
 
 class KeyDirectory(NamedTuple):
@@ -62,7 +62,9 @@ def prune_stale(root: str | os.PathLike, code_version: str, file_format: int,
     return stale
 
 
-def _default_root() -> str | None:
+def default_cache_root() -> str | None:
+    """The render cache's directory as ``conf/data/synthetic.yaml`` resolves it: ``$SELFSUP_GEO_CACHE`` if set (empty:
+    None, the cache off), else ``~/.cache/selfsup_geo/render``."""
     env = os.environ.get("SELFSUP_GEO_CACHE")
     if env is not None:
         return env or None
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--prune", action="store_true", help="delete the stale key directories")
     parser.add_argument("--dry-run", action="store_true", help="with --prune: only say what would be deleted")
     args = parser.parse_args(argv)
-    root = args.root or _default_root()
+    root = args.root or default_cache_root()
     if root is None:
         parser.error("no cache directory: $SELFSUP_GEO_CACHE is empty (the cache is off); pass --root")
     from .synthetic.cache import FORMAT_VERSION
