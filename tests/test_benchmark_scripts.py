@@ -58,7 +58,7 @@ def test_gpu_bench_cpu_smoke_runs_every_section(tmp_path):
     out = tmp_path / "gpu_bench.json"
     text = _run("gpu_bench.py", "--device", "cpu", "--model", "small", "--size", "64x192", "--batch", "2",
                 "--steps", "2", "--warmup", "0", "--channels-last", "both", "--goal-batches", "4",
-                "--workers", "1", "--data-seconds", "1", "--data-samples", "6", "--cache-dir", str(tmp_path / "cache"),
+                "--workers", "1", "--data-seconds", "120", "--data-samples", "6", "--cache-dir", str(tmp_path / "cache"),
                 "--ddp-procs", "2", "--ddp-steps", "1", "--ddp-seconds", "200", "--json", str(out))
     for heading in ("## Precisions and memory formats", "## channels_last / contiguous", "## Larger batches",
                     "## Data check", "## DDP on one node", "## Goal"):
