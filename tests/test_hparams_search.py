@@ -26,7 +26,12 @@ def _train(args, cwd):
 
 FULL_KEYS = {"loss.terms.depth_normal.weight", "loss.terms.normal_direction.weight",
              "loss.terms.normal_smoothness.weight", "loss.terms.depth_temporal.weight",
-             "loss.terms.normal_temporal.weight"}
+             "loss.terms.normal_temporal.weight", "loss.terms.normal_direction.detach_target"}
+
+
+def _same(a, b):
+    """Equal searched values: bools (the detach switch) exactly, weights to float precision."""
+    return a is b if isinstance(b, bool) else a == pytest.approx(b)
 
 
 @pytest.mark.slow
@@ -45,7 +50,7 @@ def test_a_two_trial_sweep_writes_the_best_weights_as_a_loss_config_that_trains(
     tuned_file = sweep / "configs" / "loss" / f"{name}.yaml"
     tuned = OmegaConf.load(tuned_file)
     for key, value in best["best_params"].items():
-        assert OmegaConf.select(tuned, key.removeprefix("loss.")) == pytest.approx(value)
+        assert _same(OmegaConf.select(tuned, key.removeprefix("loss.")), value)
     assert (sweep / "sweep_summary.yaml").exists()
 
     # The written config is a loss config: `-cd <sweep>/configs loss=<name>` trains with those weights.
@@ -55,7 +60,7 @@ def test_a_two_trial_sweep_writes_the_best_weights_as_a_loss_config_that_trains(
     assert result.returncode == 0, result.stderr[-3000:]
     resolved = OmegaConf.load(run_dir / "config_resolved.yaml")
     for key, value in best["best_params"].items():
-        assert OmegaConf.select(resolved, key) == pytest.approx(value)
+        assert _same(OmegaConf.select(resolved, key), value)
 
 
 def test_both_searches_get_the_same_budget_and_search_only_their_priors():

@@ -27,7 +27,7 @@ hydra:
       seed: 1234
       n_startup_trials: 6
     params:
-      loss.terms.inv_depth_smoothness.weight: tag(log, interval(0.4, 400.0))
+      loss.terms.inv_depth_smoothness.weight: tag(log, interval(0.05, 50.0))
   callbacks:
     tuned_loss:
       _target_: selfsup_geo.hparams_search.TunedLossConfig
