@@ -30,6 +30,9 @@ def test_tables_report_mean_spread_and_paired_differences():
     assert "| 2/2 |" in text  # full wins on abs_rel for both seeds; NormalNet beats depth normals in both runs
     assert "NormalNet | 26.50 ± 2.12" in text
 
+    one_seed = format_tables({"baseline": {0: run(0.20)}, "full": {0: run(0.18, 25.0)}})
+    assert "| Stereo + Normal + Temporal | 0.180 |" in one_seed and "± 0.000" not in one_seed  # no spread of one
+
 
 def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
     out = tmp_path / "ablation"

@@ -48,8 +48,13 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 
 
 def _cell(values: list[float], digits: int = 3) -> str:
+    """``mean ± std`` over seeds; a single seed's value alone (a spread of one run would read as "no spread")."""
     mean, std = _mean_std(values)
-    return "n/a" if math.isnan(mean) else f"{mean:.{digits}f} ± {std:.{digits}f}"
+    if math.isnan(mean):
+        return "n/a"
+    if sum(v is not None and math.isfinite(v) for v in values) == 1:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
 def _baseline_of(results: Results, reference: str | None = None) -> str | None:
@@ -70,7 +75,7 @@ def format_tables(results: Results, reference: str | None = None) -> str:
     """Markdown tables in the layout of the paper's Tables I and II (mean ± std over seeds), and paired deltas
     against ``reference`` (default: the tuned baseline, else the baseline)."""
     seeds = sorted({s for runs in results.values() for s in runs})
-    lines = [f"Seeds: {', '.join(map(str, seeds))}. Cells: mean ± sample std over seeds.", "",
+    lines = [f"Seeds: {', '.join(map(str, seeds))}. Cells: mean ± sample std over seeds (one value: one seed).", "",
              "**Table I (depth)** — lower is better for abs_rel..rmse_log, higher for the accuracies", "",
              "| Method | " + " | ".join(TABLE_I) + " |", "|---" * (len(TABLE_I) + 1) + "|"]
     for loss, runs in results.items():
