@@ -195,6 +195,18 @@ def test_wrong_size_and_corrupt_files_error_or_skip(info, tmp_path, caplog):
     assert batch["image"].shape == (1, 3, *NET) and int(batch["skipped"]) == 2
     assert collate_skip_bad([None, None]) is None
 
+    # Training keeps its batch size (DDP: every rank must take every step): each bad line gives the next good one.
+    replacing = KittiRawDataset(root, split, *NET, on_bad_file="replace")
+    samples = [replacing[i] for i in range(3)]
+    assert [int(s["skipped"]) for s in samples] == [1, 1, 0]
+    assert all(torch.equal(s["image"], samples[2]["image"]) for s in samples)
+    batch = collate_skip_bad(samples)
+    assert batch["image"].shape == (3, 3, *NET) and int(batch["skipped"]) == 2 and batch["skipped"].dim() == 0
+    all_bad = tmp_path / "all_bad.txt"
+    all_bad.write_text(f"{folder} 2 l\n{folder} 3 l\n")
+    with pytest.raises(KittiFormatError, match=r"all_bad.txt: none of its 2 lines loads"):
+        KittiRawDataset(root, all_bad, *NET, on_bad_file="replace")[1]
+
 
 def test_datamodule_batches_and_hydra_config(info):
     cfg = compose([f"paths.output_dir={info.root}/out", "data=kitti_eigen", f"data.root={info.root}",

@@ -23,6 +23,8 @@ class KittiDataModule(SplitDataModule):
         height, width: network input size (the paper: 160x608).
         augment, flip: photometric jitter and mirror augmentation of the training split.
         on_bad_file: "error" or "skip" (every split); skipped samples are counted in the batch key ``skipped``.
+            The training split replaces a skipped sample by the next line that loads (``on_bad_file="replace"``), so
+            its batches keep their size: under DDP a rank with an empty batch would skip a step the others take.
         split_dir: folder of the split files; None = ``root/splits`` (monodepth2's ``splits/`` copied there).
         seed: order of the shuffled training split.
         num_workers: > 0 uses persistent workers; pin_memory None = whether CUDA is available.
@@ -57,8 +59,9 @@ class KittiDataModule(SplitDataModule):
         self._init_loading(batch_size, num_workers, seed, pin_memory)
         common = {"height": height, "width": width, "on_bad_file": on_bad_file}
         # Built eagerly (nothing is decoded until indexed) so a bad root, split or calibration fails here.
+        train_common = {**common, "on_bad_file": "replace" if on_bad_file == "skip" else on_bad_file}
         self.train_set = KittiRawDataset(root, _split_path(split_dir, train_split), augment=augment, flip=flip,
-                                         **common)  # fmt: skip
+                                         **train_common)  # fmt: skip
         self.val_set = KittiRawDataset(root, _split_path(split_dir, val_split), load_depth_gt=True, **common)
         self.test_set = (
             self.val_set if test_split is None else

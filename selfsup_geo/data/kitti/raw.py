@@ -34,7 +34,7 @@ from .io import SplitEntry, raw_image_path, read_image, read_split_lines, resize
 log = logging.getLogger(__name__)
 
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
-ON_BAD_FILE = ("error", "skip")
+ON_BAD_FILE = ("error", "skip", "replace")
 
 
 def _positive_int(name: str, value) -> int:
@@ -54,7 +54,10 @@ class KittiRawDataset(Dataset):
         flip: mirror the sample with probability 1/2 (geometrically exact, see the module docstring).
         load_depth_gt: add ``depth_gt`` from the velodyne scan of frame t.
         on_bad_file: "error" raises KittiFormatError naming the split file, line and file; "skip" logs a warning
-            with the path and returns None (use :func:`collate_skip_bad`, which drops such samples and counts them).
+            with the path and returns None (use :func:`collate_skip_bad`, which drops such samples and counts them);
+            "replace" logs the same warning and returns the next line that loads instead, with ``skipped`` = 1
+            (every sample then has ``skipped``, 0 or 1): batches keep their size, which training under DDP needs
+            (a rank whose batch came back empty would skip a step the other ranks take, and they would wait).
         with_stereo, with_prev: load the other camera, and frame t-1 (a test set needs neither).
 
     Raises at construction (KittiFormatError): missing root, missing/empty/malformed split file, a date whose
@@ -115,15 +118,25 @@ class KittiRawDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor] | None:
         if not 0 <= index < len(self.lines):
             raise IndexError(f"index {index} out of range for {len(self.lines)} lines of {self.split_file}")
-        number, entry = self.lines[index]
-        try:
-            return self._load(index, entry)
-        except KittiFormatError as err:
-            message = f"{location(self.split_file, number)} ({entry.folder} {entry.frame} {entry.side}): {err}"
-            if self.on_bad_file == "error":
-                raise KittiFormatError(message) from None
-            log.warning("skipping a sample with a bad file: %s", message)
-            return None
+        tries = len(self.lines) if self.on_bad_file == "replace" else 1
+        for offset in range(tries):
+            line = (index + offset) % len(self.lines)
+            number, entry = self.lines[line]
+            try:
+                sample = self._load(line, entry)
+            except KittiFormatError as err:
+                message = f"{location(self.split_file, number)} ({entry.folder} {entry.frame} {entry.side}): {err}"
+                if self.on_bad_file == "error":
+                    raise KittiFormatError(message) from None
+                log.warning("skipping a sample with a bad file: %s", message)
+                if self.on_bad_file == "skip":
+                    return None
+                continue
+            if self.on_bad_file == "replace":
+                sample["skipped"] = torch.tensor(int(offset > 0), dtype=torch.int64)
+            return sample
+        raise KittiFormatError(f"{self.split_file}: none of its {len(self.lines)} lines loads (each has a bad file, "
+                               "see the warnings above); on_bad_file='replace' has no sample to put in their place")
 
     def _load(self, index: int, entry: SplitEntry) -> dict[str, torch.Tensor]:
         calib = self.calibration(index)
@@ -213,12 +226,14 @@ def _tensor(a: np.ndarray) -> torch.Tensor:
 
 def collate_skip_bad(samples: Sequence[dict[str, torch.Tensor] | None]) -> dict[str, torch.Tensor] | None:
     """``default_collate`` of the samples that loaded, plus ``skipped`` (0-dim int64 tensor): how many of this
-    batch were dropped (``on_bad_file="skip"`` returns None for them). None when every sample was bad (Lightning's
-    training loop skips a None batch with a warning)."""
+    batch had a bad file, dropped (``on_bad_file="skip"`` returns None for them) or replaced (``"replace"``: their
+    own ``skipped`` keys, added up). None when every sample was dropped (Lightning's training loop skips a None
+    batch with a warning; the data module's training split uses "replace", so that never happens there)."""
     good = [s for s in samples if s is not None]
     if not good:
         log.warning("every sample of a batch of %d had a bad file; the batch is skipped", len(samples))
         return None
     batch = default_collate(good)
-    batch["skipped"] = torch.tensor(len(samples) - len(good), dtype=torch.int64)
+    replaced = int(batch.pop("skipped").sum()) if "skipped" in batch else 0
+    batch["skipped"] = torch.tensor(len(samples) - len(good) + replaced, dtype=torch.int64)
     return batch
