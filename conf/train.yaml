@@ -4,7 +4,10 @@
 defaults:
   - data: synthetic
   - model: small
-  - loss: full
+  # The full model (all six terms) with the weights that learn at the CPU sizes (L_DN 0.49 from the search, L_N
+  # detached; docs/benchmarks.md, "The main job"). loss=full is the paper's weights: at 128x416 and 200 steps
+  # they hold the depth at val/abs_rel 0.99, against 0.27 with these.
+  - loss: tuned_full_research
   - trainer: cpu
   - callbacks: default
   - logger: default

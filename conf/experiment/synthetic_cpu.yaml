@@ -2,7 +2,7 @@
 # The CPU-sized synthetic run: the defaults, spelled out, as a starting point for your own experiments.
 defaults:
   - override /model: small
-  - override /loss: full
+  - override /loss: tuned_full_research
   - override /trainer: cpu
 
 data:
