@@ -144,6 +144,27 @@ def test_automask_drops_an_object_moving_with_the_camera_and_keeps_the_static_wo
     assert sel.masks[0][..., wall].all()
 
 
+def test_automask_of_the_temporal_view_only_leaves_the_stereo_half_whole():
+    """The stereo pair is taken at one instant: a box moving with the camera is matched right by the stereo warp,
+    and auto-masking the stereo view would drop nothing but pixels it learns from."""
+    image, depth = _render()
+    right, _ = _render(camera_x=BASELINE)
+    prev, _ = _render(camera_x=BASELINE, box_x=BASELINE)  # the camera moved, and the box with it
+    inputs = {"image": image, "inv_depth": 1.0 / depth - 1e-4, "K": _K(), "image_stereo": right,
+              "T_stereo": _T_to_camera_at(BASELINE), "image_prev": prev, "T_t_to_prev": _T_to_camera_at(BASELINE)}
+    plain = PhotometricLoss().select(**inputs)
+    both = PhotometricLoss(automask=True).select(**inputs)
+    temporal = PhotometricLoss(automask=True, automask_views=["temporal"]).select(**inputs)
+    assert torch.equal(temporal.masks[0], plain.masks[0])  # stereo: only the in-view test
+    assert torch.equal(temporal.masks[1], both.masks[1])  # temporal: auto-masked as with both views
+    assert not temporal.masks[1][..., 20:30].any() and plain.masks[1][..., 20:30].all()
+    assert not torch.equal(both.masks[0], plain.masks[0])  # the stereo view's auto-mask does drop pixels here
+    with pytest.raises(ValueError, match="automask_views must name distinct views"):
+        PhotometricLoss(automask=True, automask_views=["right"])
+    with pytest.raises(ValueError, match="names no view this PhotometricLoss uses"):
+        PhotometricLoss(temporal=False, automask=True, automask_views=["temporal"])
+
+
 def test_automask_with_min_reprojection_compares_minimum_against_minimum():
     e = torch.tensor([0.2, 0.5, 0.3]).view(1, 1, 1, 3)
     identity = torch.tensor([0.3, 0.5, 0.1]).view(1, 1, 1, 3)
@@ -165,6 +186,7 @@ def test_refinements_are_off_by_default_and_occlusion_needs_stereo():
 
 
 @pytest.mark.parametrize("options", [{"min_reprojection": True}, {"automask": True}, {"occlusion_mask": True},
+                                     {"automask": True, "automask_views": ["temporal"]},
                                      {"min_reprojection": True, "automask": True, "occlusion_mask": True}])
 def test_refined_photometric_gradcheck_float64(options):
     image, depth = _render()

@@ -18,6 +18,7 @@ _IN_FRONT_Z = 1e-3  # metres, as ``project_to_source``: nearer points are behind
 
 
 CHANNEL_REDUCTIONS = ("mean", "sum")
+AUTOMASK_VIEWS = ("stereo", "temporal")
 
 
 def photometric_error(target: torch.Tensor, warped: torch.Tensor, ssim_weight: float = 0.0,
@@ -92,6 +93,10 @@ class PhotometricLoss(LossTerm):
             (Godard et al. 2019): one mean over the pixels that any source sees.
         automask: count a pixel only where the warped source matches better than the unwarped one (Godard et al.
             2019); with ``min_reprojection``, the minimum against the minimum of the unwarped errors.
+        automask_views: the source views auto-masking tests, of ``("stereo", "temporal")`` (both, as Godard et al.
+            on their sources). ``["temporal"]`` leaves the stereo half whole: the stereo pair is taken at one
+            instant, so a car moving with the camera is matched right by the stereo warp, and what auto-masking
+            drops there is only static low-texture pixels (docs/benchmarks.md, the moving street).
         occlusion_mask: drop target pixels hidden in the stereo view (:func:`~.reprojection.stereo_occlusion`).
 
     The paper's weights were found with Depth-VO-Feat's units: intensities x 1.02 summed over the three channels
@@ -101,7 +106,8 @@ class PhotometricLoss(LossTerm):
 
     def __init__(self, stereo: bool = True, temporal: bool = True, ssim_weight: float = 0.0,
                  intensity_scale: float = 1.0, channel_reduction: str = "mean", min_reprojection: bool = False,
-                 automask: bool = False, occlusion_mask: bool = False):
+                 automask: bool = False, occlusion_mask: bool = False,
+                 automask_views: tuple[str, ...] | list[str] = ("stereo", "temporal")):
         super().__init__()
         if not (stereo or temporal):
             raise ValueError("PhotometricLoss needs stereo=true or temporal=true (both false leaves nothing to warp)")
@@ -117,6 +123,13 @@ class PhotometricLoss(LossTerm):
         self.intensity_scale, self.channel_reduction = float(intensity_scale), channel_reduction
         self.min_reprojection, self.automask, self.occlusion_mask = (bool(min_reprojection), bool(automask),
                                                                      bool(occlusion_mask))
+        views = tuple(automask_views)
+        if not views or any(v not in AUTOMASK_VIEWS for v in views) or len(set(views)) != len(views):
+            raise ValueError(f"automask_views must name distinct views of {AUTOMASK_VIEWS}, got {automask_views!r}")
+        if automask and not any((v == "stereo" and stereo) or (v == "temporal" and temporal) for v in views):
+            raise ValueError(f"automask_views={list(views)} names no view this PhotometricLoss uses "
+                             f"(stereo={stereo}, temporal={temporal})")
+        self.automask_views = views
 
     def needs(self) -> set[str]:
         names = {"image", "inv_depth", "K"}
@@ -137,29 +150,29 @@ class PhotometricLoss(LossTerm):
         depth = inv_depth_to_depth(inv_depth)
         pairs = []
         if self.stereo:
-            pairs.append(("image_stereo", image_stereo, "T_stereo", T_stereo))
+            pairs.append(("stereo", "image_stereo", image_stereo, "T_stereo", T_stereo))
         if self.temporal:
-            pairs.append(("image_prev", image_prev, "T_t_to_prev", T_t_to_prev))
+            pairs.append(("temporal", "image_prev", image_prev, "T_t_to_prev", T_t_to_prev))
         errors, masks, identities = [], [], []
-        for src_name, src, pose_name, pose in pairs:
+        for view, src_name, src, pose_name, pose in pairs:
             if src is None or pose is None:
-                raise KeyError(f"PhotometricLoss({src_name.split('_')[-1]}=true) needs {src_name!r} and "
+                raise KeyError(f"PhotometricLoss({view}=true) needs {src_name!r} and "
                                f"{pose_name!r} in its inputs")
             pixels, points_src, valid = project_to_source(depth, pose, K)
             errors.append(self._error(image, sample(src, pixels)))
-            if self.occlusion_mask and src_name == "image_stereo":
+            if self.occlusion_mask and view == "stereo":
                 in_front = points_src[:, 2:3] > _IN_FRONT_Z
                 valid = valid & ~stereo_occlusion(pixels, in_front, pose[..., 0, 3].expand(depth.shape[0]))
             masks.append(valid)
-            if self.automask:
-                identities.append(self._error(image, src).detach())
+            tested = self.automask and view in self.automask_views
+            identities.append(self._error(image, src).detach() if tested else None)  # None: not auto-masked
         if self.min_reprojection:
             error, usable = min_reprojection(errors, masks)
             if self.automask:
-                usable = usable & automask(error, torch.stack(identities).min(0).values)
+                identity = torch.stack([i for i in identities if i is not None]).min(0).values
+                usable = usable & automask(error, identity)
             return PhotometricSelection([error], [usable])
-        if self.automask:
-            masks = [m & automask(e, i) for e, m, i in zip(errors, masks, identities, strict=True)]
+        masks = [m if i is None else m & automask(e, i) for e, m, i in zip(errors, masks, identities, strict=True)]
         return PhotometricSelection(errors, masks)
 
     def forward(self, *, image: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,
