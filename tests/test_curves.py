@@ -42,3 +42,30 @@ def test_the_callback_writes_curves_and_plateau_and_keeps_its_history_in_checkpo
     restored = LearningCurves()
     restored.load_state_dict({"history": history})
     assert [r["step"] for r in restored.history] == [2.0, 4.0]
+
+
+def test_ablation_curves_draw_one_band_per_loss_when_there_are_several_seeds(tmp_path, monkeypatch):
+    import selfsup_geo.benchmark.tables as tables
+
+    def write(loss, seed, rows):
+        run = tmp_path / loss / f"seed_{seed}"
+        run.mkdir(parents=True)
+        lines = ["step,val/abs_rel,val/normals_net_mean,val/normals_from_depth_mean"]
+        lines += [f"{s},{a},,{n}" for s, a, n in rows]
+        (run / "learning_curves.csv").write_text("\n".join(lines) + "\n")
+
+    write("baseline", 0, [(250, 0.30, 60.0), (500, 0.26, 58.0)])
+    write("baseline", 1, [(250, 0.32, 61.0)])  # stopped early: step 500 averages the runs that have it
+    write("full", 0, [(250, 0.29, 55.0), (500, 0.25, 53.0)])
+    write("full", 1, [(250, 0.31, 57.0), (500, 0.27, 55.0)])
+    drawn = {}
+    monkeypatch.setattr(tables, "plot_seed_bands", lambda groups, path, **kw: drawn.update(groups) or path)
+    results = {"baseline": {0: {}, 1: {}}, "full": {0: {}, 1: {}}}
+    assert tables.plot_ablation_curves(tmp_path, results) == tmp_path / "curves.png"
+    assert [len(runs) for runs in drawn.values()] == [2, 2]
+    assert drawn["baseline"][1]["val/abs_rel"] == [0.32]
+
+    from selfsup_geo.lightning.curves import plot_seed_bands
+
+    png = plot_seed_bands(drawn, tmp_path / "bands.png")
+    assert png.stat().st_size > 0

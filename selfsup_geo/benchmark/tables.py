@@ -10,7 +10,7 @@ import statistics
 from pathlib import Path
 
 from ..eval.regions import MOTION_REGIONS, REGIONS
-from ..lightning.curves import plot_curves, read_curves
+from ..lightning.curves import plot_curves, plot_seed_bands, read_curves
 
 __all__ = ["LOSS_LABELS", "format_tables", "plot_ablation_curves", "write_results"]
 
@@ -149,16 +149,21 @@ def format_region_table(results: Results, columns: tuple[str, ...] = REGION_COLU
 
 
 def plot_ablation_curves(out: Path, results: Results) -> Path | None:
-    """``<out>/curves.png``: every run's validation curves, one colour per loss (seeds dashed alike)."""
-    runs = {}
+    """``<out>/curves.png``: the validation curves, one colour per loss. With one seed per loss, each run's
+    curve; with several, the mean over the seeds and their range as a band (one curve per seed would bury the
+    comparison under a legend of every run)."""
+    groups: dict[str, list[dict[str, list[float]]]] = {}
     for loss in results:
         for seed in sorted(results[loss]):
             csv_path = out / loss / f"seed_{seed}" / "learning_curves.csv"
             if csv_path.exists():
-                runs[f"{loss} s{seed}"] = read_curves(csv_path)
-    if not runs:
+                groups.setdefault(loss, []).append(read_curves(csv_path))
+    if not groups:
         return None
-    return plot_curves(runs, out / "curves.png", title=f"validation curves, {out}")
+    title = f"validation curves, {out}"
+    if all(len(runs) == 1 for runs in groups.values()):
+        return plot_curves({loss: runs[0] for loss, runs in groups.items()}, out / "curves.png", title=title)
+    return plot_seed_bands(groups, out / "curves.png", title=title + " (mean over seeds, band: their range)")
 
 
 def write_results(out: Path, results: Results, header: str, extra: list[str], reference: str | None = None) -> str:

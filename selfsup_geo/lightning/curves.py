@@ -17,7 +17,8 @@ from pathlib import Path
 
 import lightning as L
 
-__all__ = ["DEFAULT_CURVES", "LearningCurves", "last_quarter_improvement", "plot_curves", "read_curves"]
+__all__ = ["DEFAULT_CURVES", "LearningCurves", "last_quarter_improvement", "plot_curves", "plot_seed_bands",
+           "read_curves"]
 
 # metric -> (panel, label); metrics sharing a panel are drawn together.
 DEFAULT_CURVES = {
@@ -77,6 +78,52 @@ def plot_curves(runs: Mapping[str, Mapping[str, Sequence[float]]], path: str | P
         ax.grid(alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_seed_bands(groups: Mapping[str, Sequence[Mapping[str, Sequence[float]]]], path: str | Path,
+                    curves: Mapping[str, tuple[str, str]] = DEFAULT_CURVES, title: str | None = None) -> Path:
+    """Like :func:`plot_curves` for groups of runs (``{group label: [columns of each seed]}``): per group and
+    metric, the mean over its runs at each step as a line and their range as a band, so that a dozen runs of a
+    few methods stay readable. Steps missing from a run are left out of that step's mean."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = list(dict.fromkeys(panel for panel, _ in curves.values()))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.0), squeeze=False)
+    styles = ["-", "--", ":", "-."]
+    for i, (group, runs) in enumerate(groups.items()):
+        for j, (metric, (panel, label)) in enumerate(curves.items()):
+            by_step: dict[float, list[float]] = {}
+            for columns in runs:
+                for step, value in zip(columns.get("step", []), columns.get(metric, [])):
+                    if math.isfinite(value):
+                        by_step.setdefault(step, []).append(value)
+            if not by_step:
+                continue
+            steps = sorted(by_step)
+            ax = axes[0, panels.index(panel)]
+            mean = [sum(by_step[s]) / len(by_step[s]) for s in steps]
+            ax.plot(steps, mean, styles[j % len(styles)], color=f"C{i}", marker=".",
+                    label=f"{group} (n={len(runs)}): {label}")
+            if len(runs) > 1:
+                ax.fill_between(steps, [min(by_step[s]) for s in steps], [max(by_step[s]) for s in steps],
+                                color=f"C{i}", alpha=0.15, linewidth=0)
+    for ax, panel in zip(axes[0], panels):
+        ax.set_xlabel("optimiser step")
+        ax.set_ylabel(panel)
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=6)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
