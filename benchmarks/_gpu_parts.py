@@ -36,8 +36,8 @@ def free_port() -> int:
 
 
 def build_model(model: str, device: torch.device) -> torch.nn.Module:
-    """The training config's SelfSupGeoModule (``conf/model/<model>.yaml``, the default ``loss=full``) on ``device``."""
-    cfg = compose([f"model={model}", "paths.output_dir=/tmp/gpu_bench"])
+    """The training config's SelfSupGeoModule (``conf/model/<model>.yaml``, the paper's ``loss=full``) on ``device``."""
+    cfg = compose([f"model={model}", "loss=full", "paths.output_dir=/tmp/gpu_bench"])
     return instantiate(cfg.model, loss=instantiate(cfg.loss)).to(device)
 
 

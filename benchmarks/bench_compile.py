@@ -54,7 +54,7 @@ def main() -> None:
     args = parser.parse_args()
     H, W = (int(x) for x in args.size.split("x"))
     torch.manual_seed(args.seed)
-    cfg = compose(["paths.output_dir=/tmp/bench_compile", f"data.height={H}", f"data.width={W}",
+    cfg = compose(["paths.output_dir=/tmp/bench_compile", "loss=full", f"data.height={H}", f"data.width={W}",
                    "data.num_workers=0", f"data.batch_size={args.batch}", *args.overrides])
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")

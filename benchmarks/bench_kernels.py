@@ -103,7 +103,7 @@ def main() -> None:
     report("loss pyramid of the batch", interleaved({"pooled level by level": chained, "area from full size": direct},
                                                    args.repeats), f"coarsest level max difference {diff:.1e}")
 
-    cfg = compose(["paths.output_dir=/tmp/bench_kernels", f"data.height={H}", f"data.width={W}", "data.num_workers=0",
+    cfg = compose(["paths.output_dir=/tmp/bench_kernels", "loss=full", f"data.height={H}", f"data.width={W}", "data.num_workers=0",
                    f"data.batch_size={args.batch}"])
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")

@@ -71,7 +71,7 @@ def main() -> None:
     args = parser.parse_args()
     height, width = (int(x) for x in args.size.split("x"))
     inputs = make_inputs(height, width, args.batch)
-    toolkit = instantiate(compose(["paths.output_dir=/tmp/bench_loss"]).loss)
+    toolkit = instantiate(compose(["paths.output_dir=/tmp/bench_loss", "loss=full"]).loss)
 
     out = toolkit(inputs)
     total_ref, raw_ref = reference_loss.full_loss(inputs)

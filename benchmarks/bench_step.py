@@ -42,7 +42,7 @@ def detached(predictions):
 
 
 def bench_size(height: int, width: int, steps: int, warmup: int, overrides: list[str]) -> dict[str, float]:
-    cfg = compose(["paths.output_dir=/tmp/bench_step", f"data.height={height}", f"data.width={width}", *overrides])
+    cfg = compose(["paths.output_dir=/tmp/bench_step", "loss=full", f"data.height={height}", f"data.width={width}", *overrides])
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))

@@ -25,7 +25,7 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    cfg = compose(["paths.output_dir=/tmp/profile_step", "data.num_workers=0", *args.overrides])
+    cfg = compose(["paths.output_dir=/tmp/profile_step", "loss=full", "data.num_workers=0", *args.overrides])
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
