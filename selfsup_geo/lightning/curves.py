@@ -52,32 +52,26 @@ def read_curves(path: str | Path) -> dict[str, list[float]]:
     return {k: [float(r[k]) if r[k] not in ("", None) else math.nan for r in rows] for k in columns}
 
 
-def plot_curves(runs: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path,
-                curves: Mapping[str, tuple[str, str]] = DEFAULT_CURVES, title: str | None = None) -> Path:
-    """Draw curves of one or several runs (``{run label: columns}``, columns as :func:`read_curves` gives) into a
-    PNG with one panel per metric group, the step on the x axis."""
+def _panels(curves: Mapping[str, tuple[str, str]], panel_size: tuple[float, float]):
+    """A figure with one panel per metric group of ``curves``: (pyplot, figure, axes row, panel names)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     panels = list(dict.fromkeys(panel for panel, _ in curves.values()))
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.6), squeeze=False)
-    styles = ["-", "--", ":", "-."]
-    for i, (run, columns) in enumerate(runs.items()):
-        for j, (metric, (panel, label)) in enumerate(curves.items()):
-            values = columns.get(metric)
-            if values is None or all(not math.isfinite(v) for v in values):
-                continue
-            ax = axes[0, panels.index(panel)]
-            name = f"{run}: {label}" if len(runs) > 1 else label
-            ax.plot(columns["step"], values, styles[j % len(styles)], color=f"C{i}", marker=".", label=name)
-    for ax, panel in zip(axes[0], panels):
+    fig, axes = plt.subplots(1, len(panels), figsize=(panel_size[0] * len(panels), panel_size[1]), squeeze=False)
+    return plt, fig, axes[0], panels
+
+
+def _save(plt, fig, axes, panels: list[str], path: str | Path, title: str | None, legend_size: int) -> Path:
+    """Label the panels, add the legends and the title, write the PNG and close the figure."""
+    for ax, panel in zip(axes, panels):
         ax.set_xlabel("optimiser step")
         ax.set_ylabel(panel)
         ax.grid(alpha=0.3)
         if ax.lines:
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=legend_size)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -88,19 +82,31 @@ def plot_curves(runs: Mapping[str, Mapping[str, Sequence[float]]], path: str | P
     return path
 
 
+_STYLES = ["-", "--", ":", "-."]
+
+
+def plot_curves(runs: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path,
+                curves: Mapping[str, tuple[str, str]] = DEFAULT_CURVES, title: str | None = None) -> Path:
+    """Draw curves of one or several runs (``{run label: columns}``, columns as :func:`read_curves` gives) into a
+    PNG with one panel per metric group, the step on the x axis."""
+    plt, fig, axes, panels = _panels(curves, (5.2, 3.6))
+    for i, (run, columns) in enumerate(runs.items()):
+        for j, (metric, (panel, label)) in enumerate(curves.items()):
+            values = columns.get(metric)
+            if values is None or all(not math.isfinite(v) for v in values):
+                continue
+            name = f"{run}: {label}" if len(runs) > 1 else label
+            axes[panels.index(panel)].plot(columns["step"], values, _STYLES[j % len(_STYLES)], color=f"C{i}",
+                                           marker=".", label=name)
+    return _save(plt, fig, axes, panels, path, title, legend_size=7)
+
+
 def plot_seed_bands(groups: Mapping[str, Sequence[Mapping[str, Sequence[float]]]], path: str | Path,
                     curves: Mapping[str, tuple[str, str]] = DEFAULT_CURVES, title: str | None = None) -> Path:
     """Like :func:`plot_curves` for groups of runs (``{group label: [columns of each seed]}``): per group and
     metric, the mean over its runs at each step as a line and their range as a band, so that a dozen runs of a
     few methods stay readable. Steps missing from a run are left out of that step's mean."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = list(dict.fromkeys(panel for panel, _ in curves.values()))
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.0), squeeze=False)
-    styles = ["-", "--", ":", "-."]
+    plt, fig, axes, panels = _panels(curves, (5.6, 4.0))
     for i, (group, runs) in enumerate(groups.items()):
         for j, (metric, (panel, label)) in enumerate(curves.items()):
             by_step: dict[float, list[float]] = {}
@@ -111,27 +117,14 @@ def plot_seed_bands(groups: Mapping[str, Sequence[Mapping[str, Sequence[float]]]
             if not by_step:
                 continue
             steps = sorted(by_step)
-            ax = axes[0, panels.index(panel)]
+            ax = axes[panels.index(panel)]
             mean = [sum(by_step[s]) / len(by_step[s]) for s in steps]
-            ax.plot(steps, mean, styles[j % len(styles)], color=f"C{i}", marker=".",
+            ax.plot(steps, mean, _STYLES[j % len(_STYLES)], color=f"C{i}", marker=".",
                     label=f"{group} (n={len(runs)}): {label}")
             if len(runs) > 1:
                 ax.fill_between(steps, [min(by_step[s]) for s in steps], [max(by_step[s]) for s in steps],
                                 color=f"C{i}", alpha=0.15, linewidth=0)
-    for ax, panel in zip(axes[0], panels):
-        ax.set_xlabel("optimiser step")
-        ax.set_ylabel(panel)
-        ax.grid(alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize=6)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, axes, panels, path, title, legend_size=6)
 
 
 class LearningCurves(L.Callback):
