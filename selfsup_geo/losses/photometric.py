@@ -94,9 +94,9 @@ class PhotometricLoss(LossTerm):
         automask: count a pixel only where the warped source matches better than the unwarped one (Godard et al.
             2019); with ``min_reprojection``, the minimum against the minimum of the unwarped errors.
         automask_views: the source views auto-masking tests, of ``("stereo", "temporal")`` (both, as Godard et al.
-            on their sources). ``["temporal"]`` leaves the stereo half whole: the stereo pair is taken at one
-            instant, so a car moving with the camera is matched right by the stereo warp, and what auto-masking
-            drops there is only static low-texture pixels (docs/benchmarks.md, the moving street).
+            on their sources). ``["temporal"]`` leaves the stereo half whole (the stereo pair is taken at one
+            instant, so independent motion never breaks its warp); on the moving street it loses to masking both
+            views, on the moving cars too (docs/benchmarks.md, the moving street).
         occlusion_mask: drop target pixels hidden in the stereo view (:func:`~.reprojection.stereo_occlusion`).
 
     The paper's weights were found with Depth-VO-Feat's units: intensities x 1.02 summed over the three channels
