@@ -76,5 +76,6 @@ def test_gpu_bench_cpu_smoke_runs_every_section(tmp_path):
     assert data["cache"]["batches"] == data["render"]["batches"]
     assert not any((tmp_path / "cache").iterdir())  # the temporary cache is gone
     ddp = report["ddp"]
-    assert [g["procs"] for g in ddp["groups"]] == [1, 2] and all("error" not in g for g in ddp["groups"])
+    assert [g["procs"] for g in ddp["groups"]] == [1, 2] and all("error" not in g for g in ddp["groups"]), \
+        ddp["groups"]  # the ranks' error, if any, in the failure message
     assert ddp["scaling"] > 0 and report["goal"]["goal_samples_per_s"] == 1000
