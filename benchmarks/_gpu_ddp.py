@@ -2,16 +2,22 @@
 
 ``ddp_check`` runs a 1-process group in the calling process (the same rank function, world size 1: the baseline
 of the scaling, without a second start-up of torch) and then spawns (``torch.multiprocessing``, start method
-spawn) an N-process group, each on a free port of 127.0.0.1, nccl on CUDA (one GPU per rank; gloo, a wiring check
+spawn) an N-process group, nccl on CUDA (one GPU per rank; gloo, a wiring check
 only, if ranks must share a GPU), gloo on the CPU. Each rank builds the same model, wraps the same step as ``gpu_bench``'s (nets, pyramid
 loss, backward, Adam) in DDP like Lightning's ``strategy=ddp`` (SyncBatchNorm on CUDA as ``conf/trainer/ddp.yaml``,
 ``find_unused_parameters=False``), runs warm-up steps and then timed steps on the batches the parent rendered,
 each rank its own batch of B samples. Total samples/s = world * steps * B / wall time of the timed steps
 (between two all-reduces); scaling = that over the 1-process figure, ideal = world.
 
+The ranks meet through a file in a fresh temporary directory (``init_method=file://``), not a TCP port: a port
+that was free when the parent chose it can be taken before rank 0 binds it (a rank's own retrying connect can
+land on it), and the ranks then wait on each other forever. Each rank records the phase it has reached
+(``phase_<rank>``: init, model, warmup, timed, done), so a group that runs out of time says where each rank stood.
+
 Nothing can hang it: the process group has a timeout, the parent waits for each group until a deadline and then
 terminates (SIGTERM, then SIGKILL) every rank still alive, and a failed rank makes spawn end the others; each
-rank destroys its process group on the way out. A failure is reported in the result (``error``), not raised.
+rank destroys its process group on the way out. A failure is reported in the result (``error``), not raised;
+a group whose rank 0 wrote its figures but whose ranks did not exit keeps the figures, with a ``warning``.
 """
 
 from __future__ import annotations
@@ -22,13 +28,14 @@ import re
 import tempfile
 import time
 import traceback
+import uuid
 from datetime import timedelta
 from pathlib import Path
 
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
-from _gpu_parts import autocast_for, build_model, format_batch, free_port, memory_format, sync
+from _gpu_parts import autocast_for, build_model, format_batch, memory_format, sync
 from torch.nn.parallel import DistributedDataParallel
 
 
@@ -43,17 +50,30 @@ class _StepModule(torch.nn.Module):
         return self.model.compute_loss(batch, self.model.predict_geometry(batch)).total
 
 
-def _worker(rank: int, world: int, port: int, backend: str, spec: dict) -> None:
-    """One rank: init the group, time ``spec['steps']`` DDP steps, rank 0 writes ``spec['result']`` (JSON)."""
+def _phase_path(spec: dict, rank: int) -> Path:
+    return Path(spec["result"]).with_name(f"phase_{rank}")
+
+
+def _worker(rank: int, world: int, rendezvous: str, backend: str, spec: dict) -> None:
+    """One rank: init the group, time ``spec['steps']`` DDP steps, rank 0 writes ``spec['result']`` (JSON).
+
+    ``rendezvous``: a path that does not exist yet, the same for every rank of the group (a FileStore).
+    """
+
+    def reached(phase: str) -> None:
+        _phase_path(spec, rank).write_text(phase)
+
+    reached("init")
     cuda = spec["device"] == "cuda"
     device = torch.device("cuda", rank % torch.cuda.device_count()) if cuda else torch.device("cpu")
     if cuda:
         torch.cuda.set_device(device)
         torch.backends.cudnn.benchmark = True
         torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = True
-    dist.init_process_group(backend, init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world,
+    dist.init_process_group(backend, init_method=f"file://{rendezvous}", rank=rank, world_size=world,
                             timeout=timedelta(seconds=spec["pg_timeout_s"]))  # fmt: skip
     try:
+        reached("model")
         model = build_model(spec["model"], device)
         if cuda and world > 1:
             model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
@@ -72,10 +92,12 @@ def _worker(rank: int, world: int, port: int, backend: str, spec: dict) -> None:
             loss.backward()
             optimizer.step()
 
+        reached("warmup")
         for i in range(spec["warmup"]):
             step(batches[(i + rank) % len(batches)])
         dist.all_reduce(flag)
         sync(device)
+        reached("timed")
         start = time.perf_counter()
         for i in range(spec["steps"]):
             step(batches[(i + rank) % len(batches)])
@@ -86,6 +108,7 @@ def _worker(rank: int, world: int, port: int, backend: str, spec: dict) -> None:
             B = batches[0]["image"].shape[0]
             Path(spec["result"]).write_text(json.dumps({"seconds": seconds, "steps": spec["steps"],
                                                         "samples_per_s": world * spec["steps"] * B / seconds}))
+        reached("done")
     except BaseException:
         traceback.print_exc()
         raise
@@ -100,13 +123,33 @@ def _cause(text: str) -> str:
     return (named[-1] if named else lines[0] if lines else "")[:300]
 
 
+def _rendezvous(spec: dict, world: int) -> str:
+    """A fresh FileStore path for one group (a store file left by an earlier group must not be reused)."""
+    return str(Path(spec["result"]).with_name(f"rendezvous_{world}_{uuid.uuid4().hex}"))
+
+
+def _where(spec: dict, world: int) -> str:
+    """Each rank's last phase, e.g. ``rank 0: timed, rank 1: init`` (``not started``: it never reached init)."""
+    phases = []
+    for rank in range(world):
+        path = _phase_path(spec, rank)
+        phases.append(f"rank {rank}: {path.read_text() if path.exists() else 'not started'}")
+    return ", ".join(phases)
+
+
+def _clear(spec: dict, world: int) -> None:
+    Path(spec["result"]).unlink(missing_ok=True)
+    for rank in range(world):
+        _phase_path(spec, rank).unlink(missing_ok=True)
+
+
 def _run_here(backend: str, spec: dict) -> dict:
     """The 1-process group, in this process (a single rank cannot wait on another)."""
-    Path(spec["result"]).unlink(missing_ok=True)
+    _clear(spec, 1)
     start = time.monotonic()
     row = {"procs": 1, "backend": backend, "where": "this process"}
     try:
-        _worker(0, 1, free_port(), backend, spec)
+        _worker(0, 1, _rendezvous(spec, 1), backend, spec)
     except Exception as err:  # noqa: BLE001 - whatever failed, the report says so and the run goes on
         row["error"] = f"{type(err).__name__}: {_cause(str(err))}"
     row["wall_s"] = time.monotonic() - start
@@ -117,16 +160,19 @@ def _run_here(backend: str, spec: dict) -> dict:
 
 def _run_group(world: int, backend: str, spec: dict, deadline: float) -> dict:
     """Spawn ``world`` ranks and wait for them until ``deadline`` (time.monotonic()); the rank-0 result or error."""
-    port = free_port()
-    Path(spec["result"]).unlink(missing_ok=True)
+    _clear(spec, world)
     start = time.monotonic()
-    context = mp.start_processes(_worker, args=(world, port, backend, spec), nprocs=world, join=False,
-                                 start_method="spawn")  # fmt: skip
+    context = mp.start_processes(_worker, args=(world, _rendezvous(spec, world), backend, spec), nprocs=world,
+                                 join=False, start_method="spawn")  # fmt: skip
     row = {"procs": world, "backend": backend, "where": "spawned"}
     try:
         while not context.join(timeout=1.0, grace_period=5.0):
             if time.monotonic() > deadline:
-                row["error"] = f"timed out after {time.monotonic() - start:.0f} s"
+                stood = _where(spec, world)
+                if Path(spec["result"]).exists():  # measured; only the exit hung
+                    row["warning"] = f"ranks still alive {time.monotonic() - start:.0f} s after spawn ({stood})"
+                else:
+                    row["error"] = f"timed out after {time.monotonic() - start:.0f} s ({stood})"
                 break
     except Exception as err:  # noqa: BLE001 - a rank failed (spawn has ended the others): reported, not raised
         row["error"] = f"{type(err).__name__}: {_cause(str(err))}"

@@ -8,7 +8,6 @@ second of wall time, memory GiB.
 from __future__ import annotations
 
 import copy
-import socket
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -26,13 +25,6 @@ DTYPES = {"fp32": None, "bf16": torch.bfloat16}
 def sync(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize(device)
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def build_model(model: str, device: torch.device) -> torch.nn.Module:

@@ -155,11 +155,11 @@ def limit(ratio: float) -> str:
 
 def print_ddp(d: dict) -> None:
     print(f"\n## DDP on one node ({d['precision']}, {d['memory_format']})\n")
-    print("| processes | backend | samples/s (total) | step s | wall s (start to exit) | error |\n|---|---|---|---|---|---|")
+    print("| processes | backend | samples/s (total) | step s | wall s (start to exit) | error or warning |\n|---|---|---|---|---|---|")
     for g in d["groups"]:
         step = g["seconds"] / g["steps"] if "seconds" in g else None
         print(f"| {g['procs']} ({g['where']}) | {g['backend']} | {fmt(g.get('samples_per_s'))} | {fmt(step, '.3f')} | "
-              f"{g['wall_s']:.1f} | {g.get('error', '')} |")
+              f"{g['wall_s']:.1f} | {g.get('error', g.get('warning', ''))} |")
     scaling = d.get("scaling")
     print(f"\nscaling {d['ideal']} / 1 process: {fmt(scaling, '.2f')} (ideal {d['ideal']}). {d['note']}".rstrip())
 
