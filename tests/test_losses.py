@@ -9,6 +9,7 @@ from selfsup_geo.geometry import pose_vec_to_mat, rotate_normals
 from selfsup_geo.losses import (
     DepthNormalConsistency,
     DepthTemporalConsistency,
+    InverseDepthCurvature,
     InverseDepthSmoothness,
     NormalDirection,
     NormalSmoothness,
@@ -90,6 +91,44 @@ def test_normal_smoothness_zero_for_constant_normals_and_edge_aware(scene):
     on_flat = LF.normal_smoothness(step, flat_image)
     assert on_flat > 0
     assert LF.normal_smoothness(step, edge_image) < on_flat * math.exp(-0.4)
+
+
+# ---- inverse-depth curvature (beyond the paper) ------------------------------------------------------------
+
+def _plane_inv_depth(normal, d, K, H, W):
+    """1 / z of the plane n . X = d on the pixel grid: n . K^-1 p / d (affine in the pixel)."""
+    ys, xs = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64), indexing="ij")
+    rays = torch.linalg.inv(K[0]) @ torch.stack([xs, ys, torch.ones_like(xs)]).reshape(3, -1)
+    return (torch.tensor(normal, dtype=torch.float64) @ rays / d).reshape(1, 1, H, W)
+
+
+@pytest.mark.parametrize("normal", [(0.0, 0.0, -1.0), (0.0, -0.8, -0.6), (0.6, 0.0, -0.8), (0.48, -0.6, -0.64)])
+def test_curvature_is_zero_on_every_plane_and_first_order_smoothness_only_on_fronto(normal):
+    H, W = 24, 40
+    K = kitti_like_K(H, W)
+    inv = -_plane_inv_depth(normal, 8.0, K, H, W)  # planes facing the camera (n_z < 0) in front of it
+    assert (inv > 0).all()
+    image = torch.rand(1, 3, H, W, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    assert LF.inverse_depth_curvature(inv, image) < 1e-12
+    first = LF.inverse_depth_smoothness(inv, image)
+    assert (first < 1e-12) if normal == (0.0, 0.0, -1.0) else (first > 1e-4)
+
+
+def test_curvature_values_of_known_fields_and_its_edge_weight():
+    ys, xs = torch.meshgrid(torch.arange(10, dtype=torch.float64), torch.arange(12, dtype=torch.float64),
+                            indexing="ij")
+    flat = torch.full((1, 3, 10, 12), 0.5, dtype=torch.float64)
+    # d_xx of x^2 is 2, of x*y the mixed derivative is 1 (counted twice), of y^2 d_yy is 2: each field gives 2.
+    for field in (xs**2, xs * ys, ys**2):
+        assert torch.isclose(LF.inverse_depth_curvature(field[None, None], flat), torch.tensor(2.0, dtype=torch.float64))
+    bend = (xs - 5.5).abs()[None, None]  # a crease between columns 5 and 6
+    edge = flat.clone()
+    edge[..., 6:] = 1.0
+    assert LF.inverse_depth_curvature(bend, edge) < 0.9 * LF.inverse_depth_curvature(bend, flat)
+    out = InverseDepthCurvature()(inv_depth=bend, image=flat)
+    assert out.map.shape == (1, 1, 10, 12) and out.map[..., 0, :].abs().sum() == 0  # the border is not scored
+    with pytest.raises(ValueError, match="at least 3x3"):
+        LF.inverse_depth_curvature(torch.rand(1, 1, 2, 12), torch.rand(1, 3, 2, 12))
 
 
 # ---- temporal ---------------------------------------------------------------------------------------------
@@ -195,6 +234,7 @@ TERMS = {
     "normal_direction": (NormalDirection(), ("normals", "inv_depth")),
     "normal_smoothness": (NormalSmoothness(), ("normals",)),
     "inv_depth_smoothness": (InverseDepthSmoothness(), ("inv_depth",)),
+    "inv_depth_curvature": (InverseDepthCurvature(), ("inv_depth",)),
     "depth_temporal": (DepthTemporalConsistency(), ("inv_depth", "inv_depth_prev", "pose_vec")),
     "normal_temporal": (NormalTemporalConsistency(), ("normals", "normals_prev", "inv_depth", "pose_vec")),
 }
@@ -226,6 +266,7 @@ FUNCTIONAL = {
     "normal_direction": lambda s: LF.normal_direction(s["normals"], s["inv_depth"], s["K"]),
     "normal_smoothness": lambda s: LF.normal_smoothness(s["normals"], s["image"]),
     "inv_depth_smoothness": lambda s: LF.inverse_depth_smoothness(s["inv_depth"], s["image"]),
+    "inv_depth_curvature": lambda s: LF.inverse_depth_curvature(s["inv_depth"], s["image"]),
     "depth_temporal": lambda s: LF.depth_temporal_consistency(s["inv_depth"], s["inv_depth_prev"],
                                                               pose_vec_to_mat(s["pose_vec"]), s["K"]),
     "normal_temporal": lambda s: LF.normal_temporal_consistency(s["normals"], s["normals_prev"], s["inv_depth"],

@@ -11,7 +11,7 @@ from .composite import CompositeLoss, CompositeOutput, LossConfigError
 from .depth_normal import DepthNormalConsistency
 from .normal_direction import NormalDirection
 from .photometric import PhotometricLoss
-from .smoothness import InverseDepthSmoothness, NormalSmoothness
+from .smoothness import InverseDepthCurvature, InverseDepthSmoothness, NormalSmoothness
 from .temporal import DepthTemporalConsistency, NormalTemporalConsistency
 
 __all__ = [
@@ -20,6 +20,7 @@ __all__ = [
     "DepthNormalConsistency",
     "DepthNormalWithTrueNormals",
     "DepthTemporalConsistency",
+    "InverseDepthCurvature",
     "InverseDepthSmoothness",
     "LossConfigError",
     "LossTerm",

@@ -1,7 +1,9 @@
-"""Edge-aware smoothness priors: L_NS on normals, and the baseline's inverse-depth smoothness."""
+"""Edge-aware smoothness priors: L_NS on normals, the baseline's inverse-depth smoothness, and (beyond the paper)
+the inverse depth's curvature, the planar prior that has no fronto-parallel bias."""
 
 from __future__ import annotations
 
+import kornia
 import torch
 
 from ..geometry._checks import check_map, check_same_hw
@@ -15,7 +17,14 @@ from .base import (
     register_term,
 )
 
-__all__ = ["InverseDepthSmoothness", "NormalSmoothness", "inverse_depth_smoothness", "normal_smoothness"]
+__all__ = [
+    "InverseDepthCurvature",
+    "InverseDepthSmoothness",
+    "NormalSmoothness",
+    "inverse_depth_curvature",
+    "inverse_depth_smoothness",
+    "normal_smoothness",
+]
 
 
 def _normal_smoothness(normals, image):
@@ -106,3 +115,55 @@ class InverseDepthSmoothness(LossTerm):
 
     def forward(self, *, inv_depth, image) -> TermOutput:
         return TermOutput(*_inverse_depth_smoothness(inv_depth, image, self.alpha, self.beta, self.weighting))
+
+
+def _inverse_depth_curvature(inv_depth, image, alpha, beta):
+    check_map("inv_depth", inv_depth, 1)
+    check_same_hw(inv_depth=inv_depth, image=image)
+    if min(inv_depth.shape[-2:]) < 3:
+        raise ValueError(f"inv_depth must be at least 3x3 pixels for second differences, got {tuple(inv_depth.shape)}")
+    # kornia's 3x3 "diff" kernels, unnormalised: D(x-1) - 2D(x) + D(x+1), the mixed one 4x d2D/dxdy; replicate
+    # padding would make a sloped plane bend at the border, so only interior pixels are kept.
+    second = kornia.filters.spatial_gradient(inv_depth, mode="diff", order=2, normalized=False)[..., 1:-1, 1:-1]
+    dxx, dxy, dyy = second.unbind(2)
+    G = gradient_magnitude_weight(image, alpha, beta)[..., 1:-1, 1:-1]
+    curvature = (dxx.abs() + 0.5 * dxy.abs() + dyy.abs()) * G  # |H|_1 with the mixed entry counted twice
+    return curvature.mean(), torch.nn.functional.pad(curvature.detach(), (1, 1, 1, 1))
+
+
+def inverse_depth_curvature(inv_depth: torch.Tensor, image: torch.Tensor, alpha: float = 1.0,
+                            beta: float = 1.0) -> torch.Tensor:
+    """Edge-aware second-order prior: ``G(p) (|d_xx D_inv(p)| + 2 |d_xy D_inv(p)| + |d_yy D_inv(p)|)``.
+
+    Why: the inverse depth of any plane ``n . X = d`` seen by a pinhole camera is affine in the pixel,
+    ``D_inv(p) = n . K^-1 p / d``, so its second differences vanish on every plane whatever its tilt, whereas the
+    first-order prior (``inv_depth_smoothness``, and L_DN with NormalNet at (0, 0, -1)) is zero only on
+    fronto-parallel ones. It penalises exactly what is not planar: pixel-scale roughness and bends. Central
+    second differences (kornia's ``spatial_gradient(mode="diff", order=2)``) at the interior pixels, the mixed one
+    as ``(D(x+1,y+1) - D(x+1,y-1) - D(x-1,y+1) + D(x-1,y-1)) / 4``; the weight is L_DN's
+    ``G(p) = exp(-alpha |grad I(p)|^beta)``. Averaged over the interior pixels.
+
+    Args:
+        inv_depth: (B, 1, H, W) predicted inverse depth, H and W at least 3.
+        image: (B, 3, H, W) reference image.
+
+    Returns:
+        Scalar.
+    """
+    return _inverse_depth_curvature(inv_depth, image, alpha, beta)[0]
+
+
+@register_term("inv_depth_curvature")
+class InverseDepthCurvature(LossTerm):
+    """Second-order (planar) inverse-depth prior, beyond the paper; see :func:`inverse_depth_curvature`.
+
+    Args:
+        alpha, beta: edge weight parameters (as L_DN's).
+    """
+
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0):
+        super().__init__()
+        self.alpha, self.beta = float(alpha), float(beta)
+
+    def forward(self, *, inv_depth, image) -> TermOutput:
+        return TermOutput(*_inverse_depth_curvature(inv_depth, image, self.alpha, self.beta))
