@@ -68,3 +68,12 @@ def test_the_research_preset_is_the_experiment_config_with_two_lr_drops():
     cfg = compose(["paths.output_dir=/tmp/r", *overrides])
     assert (cfg.data.height, cfg.data.width, cfg.trainer.max_steps) == (64, 208, 3000)
     assert list(cfg.model.scheduler.milestones) == [1800, 2550]
+
+
+def test_labels_name_the_prior_a_config_uses():
+    from selfsup_geo.benchmark.tables import label
+
+    assert label("tuned_baseline_research") == "Stereo + Inv.Depth.Smoothness, tuned (tuned_baseline_research)"
+    curvature = label("tuned_baseline_research_curvature")  # the smoothness is replaced, so not named
+    assert "Curvature" in curvature and "Smoothness" not in curvature
+    assert label("tuned_full_research_curvature").startswith("Stereo + Normal + Temporal + Inv.Depth.Curvature")

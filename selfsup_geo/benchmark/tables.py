@@ -21,6 +21,10 @@ LOSS_LABELS = {
     "photometric_only": "bound: photometric only (floor)",
     "true_normals": "bound: Stereo + L_DN with true normals",
     "supervised": "bound: supervised (ground truth)",
+    # beyond the paper: the planar (second-order) prior, alone in place of the smoothness, and added to the full loss
+    "tuned_baseline_research_curvature": "Stereo + Inv.Depth.Curvature, tuned (tuned_baseline_research_curvature)",
+    "tuned_full_research_curvature": "Stereo + Normal + Temporal + Inv.Depth.Curvature, tuned "
+                                     "(tuned_full_research_curvature)",
 }
 # Depth columns of Table I (lower is better for the first four, higher for the accuracies).
 TABLE_I = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
