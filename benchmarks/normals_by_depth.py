@@ -1,7 +1,8 @@
 """Where do the normals of a trained depth go wrong: by distance, and at which spatial scale?
 
     python benchmarks/normals_by_depth.py RUN/checkpoints/last.ckpt [more.ckpt ...] [--images 48] \
-        [--out docs/normals_by_depth.csv] [-- data.height=128 data.width=416]   # overrides of the run's data
+        [--out docs/normals_by_depth.csv] [--plot docs/images/normals_by_depth.png] [--labels A B ...] \
+        [-- data.height=128 data.width=416]   # overrides of the run's data
 
 For each checkpoint, on the first ``--images`` images of the synthetic test split of the run's own data config
 (its size and world, as stored in the checkpoint; ``data.*`` overrides after ``--``), the angular error of the normals computed from the predicted
@@ -83,10 +84,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("checkpoints", nargs="+", type=Path)
     parser.add_argument("--images", type=int, default=48, help="test images scored (from the first)")
     parser.add_argument("--out", type=Path, help="CSV of every row (checkpoint, row, mean, median, share)")
+    parser.add_argument("--plot", type=Path, help="PNG: mean error per distance bin and blur, one bar per checkpoint")
+    parser.add_argument("--labels", nargs="+", help="names of the checkpoints in the table and plot (default: paths)")
     args = parser.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
+    if args.labels and len(args.labels) != len(args.checkpoints):
+        parser.error(f"--labels gives {len(args.labels)} names for {len(args.checkpoints)} checkpoints")
     torch.set_num_threads(1)
     table = []
-    for ckpt in args.checkpoints:
+    for i, ckpt in enumerate(args.checkpoints):
         if not ckpt.is_file():
             parser.error(f"checkpoint {ckpt} does not exist")
         module, run_cfg = load_module(ckpt)
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         dm.setup("test")
         errors = errors_of(module, dm.test_dataloader())
         total = errors["from depth"].numel()
-        name = str(ckpt)
+        name = args.labels[i] if args.labels else str(ckpt)
         print(f"\n{name} ({args.images} test images at {data.height}x{data.width})\n")
         print("| normals | mean | median | share of pixels |\n|---|---|---|---|")
         bins = {bin_name(lo, hi) for lo, hi in BINS}
@@ -115,7 +120,36 @@ def main(argv: list[str] | None = None) -> int:
             writer = csv.DictWriter(f, fieldnames=list(table[0]))
             writer.writeheader()
             writer.writerows(table)
+    if args.plot:
+        plot(table, args.plot)
     return 0
+
+
+def plot(table: list[dict[str, str]], path: Path) -> None:
+    """Grouped bars: for each row of the table (distance bins, blurs, ...), one bar per checkpoint."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(dict.fromkeys(r["checkpoint"] for r in table))
+    rows = list(dict.fromkeys(r["normals"] for r in table))
+    value = {(r["checkpoint"], r["normals"]): float(r["mean_deg"]) for r in table}
+    fig, ax = plt.subplots(figsize=(max(8.0, 1.1 * len(rows) * len(names) / 2), 4.5))
+    width = 0.8 / len(names)
+    for j, name in enumerate(names):
+        xs = [i + (j - (len(names) - 1) / 2) * width for i in range(len(rows))]
+        ax.bar(xs, [value.get((name, row), float("nan")) for row in rows], width, label=name)
+    ax.set_xticks(range(len(rows)), [row.removeprefix("from depth, ") for row in rows], rotation=25, ha="right",
+                  fontsize=8)
+    ax.set_ylabel("mean angular error (deg)")
+    ax.set_title("normals: from the predicted depth, by true distance and after a blur; NormalNet")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -83,9 +83,11 @@ def test_gpu_bench_cpu_smoke_runs_every_section(tmp_path):
 
 def test_normals_by_depth_scores_every_row_of_a_checkpoint(tiny_checkpoint, tmp_path):
     out = tmp_path / "rows.csv"
-    text = _run("normals_by_depth.py", str(tiny_checkpoint), "--images", "2", "--out", str(out))
+    text = _run("normals_by_depth.py", str(tiny_checkpoint), "--images", "2", "--out", str(out), "--plot",
+                str(tmp_path / "rows.png"), "--labels", "tiny")
     assert "| from depth, true distance 20-80 m |" in text and "| NormalNet |" in text
     rows = out.read_text().splitlines()
     assert rows[0] == "checkpoint,normals,mean_deg,median_deg,share" and len(rows) == 1 + 9
     shares = [float(r.split(",")[-1]) for r in rows[2:5]]  # the three distance bins share the scored pixels
     assert abs(sum(shares) - 1.0) < 0.02
+    assert rows[1].startswith("tiny,") and (tmp_path / "rows.png").stat().st_size > 0
