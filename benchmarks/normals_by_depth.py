@@ -135,7 +135,7 @@ def plot(table: list[dict[str, str]], path: Path) -> None:
     names = list(dict.fromkeys(r["checkpoint"] for r in table))
     rows = list(dict.fromkeys(r["normals"] for r in table))
     value = {(r["checkpoint"], r["normals"]): float(r["mean_deg"]) for r in table}
-    fig, ax = plt.subplots(figsize=(max(8.0, 1.1 * len(rows) * len(names) / 2), 4.5))
+    fig, ax = plt.subplots(figsize=(min(14.0, max(8.0, 0.3 * len(rows) * len(names))), 5.0))
     width = 0.8 / len(names)
     for j, name in enumerate(names):
         xs = [i + (j - (len(names) - 1) / 2) * width for i in range(len(rows))]
