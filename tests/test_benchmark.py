@@ -30,6 +30,14 @@ def test_tables_report_mean_spread_and_paired_differences():
     assert "| 2/2 |" in text  # full wins on abs_rel for both seeds; NormalNet beats depth normals in both runs
     assert "NormalNet | 26.50 ± 2.12" in text
 
+    with_distance = {k: {s: dict(r, near_normals_from_depth_mean=20.0, far_normals_from_depth_mean=60.0,
+                                 near_abs_rel=0.1, far_abs_rel=0.3, near_fraction=0.6, far_fraction=0.4)
+                         for s, r in runs.items()} for k, runs in results.items()}
+    distance = format_tables(with_distance)
+    assert "**Normals by true distance**" in distance and "| Stereo + Normal + Temporal | depth | 20.00 ± 0.00 |" \
+        in distance and "**abs_rel by true distance**" in distance
+    assert "Normals by true distance" not in text  # runs scored before the distance regions: no empty table
+
     one_seed = format_tables({"baseline": {0: run(0.20)}, "full": {0: run(0.18, 25.0)}})
     assert "| Stereo + Normal + Temporal | 0.180 |" in one_seed and "± 0.000" not in one_seed  # no spread of one
 

@@ -78,3 +78,28 @@ def test_motion_regions_split_the_valid_pixels_by_the_moving_mask():
     assert set(MOTION_REGIONS) <= set(masks)
     assert torch.equal(masks["moving"], moving & valid) and torch.equal(masks["static"], ~moving & valid)
     assert "moving" not in region_masks(image, normals, valid)
+
+
+def test_distance_regions_split_the_valid_pixels_at_20_m():
+    from selfsup_geo.eval.regions import DISTANCE_REGIONS, region_masks, region_metrics
+
+    image = torch.rand(1, 3, 6, 8)
+    normals = torch.zeros(1, 3, 6, 8)
+    normals[:, 2] = -1
+    depth = torch.full((1, 1, 6, 8), 5.0)
+    depth[..., 4:, :] = 20.0  # exactly 20 m is far
+    depth[..., 5, :] = 60.0
+    valid = torch.ones(1, 1, 6, 8, dtype=torch.bool)
+    valid[..., 0, 0] = False
+    masks = region_masks(image, normals, valid, depth_gt=depth)
+    assert set(DISTANCE_REGIONS) <= set(masks)
+    assert masks["near"].sum() == 4 * 8 - 1 and masks["far"].sum() == 2 * 8
+    assert "near" not in region_masks(image, normals, valid)
+    tilted = torch.nn.functional.normalize(normals + torch.tensor([1.0, 0.0, 0.0]).view(1, 3, 1, 1), dim=1)
+    m = region_metrics(image, normals, depth, depth, valid, {"normals_from_depth": torch.where(depth < 20, normals,
+                                                                                               tilted)})
+    assert m["near_fraction"] == pytest.approx(31 / 47) and m["near_abs_rel"] == 0
+    assert m["near_normals_from_depth_mean"] == pytest.approx(0.0, abs=1e-3)
+    assert m["far_normals_from_depth_mean"] == pytest.approx(45.0, abs=1e-3)
+    with pytest.raises(ValueError, match="near_m"):
+        region_masks(image, normals, valid, depth_gt=depth, near_m=0.0)

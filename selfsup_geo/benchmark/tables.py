@@ -9,7 +9,7 @@ import math
 import statistics
 from pathlib import Path
 
-from ..eval.regions import MOTION_REGIONS, REGIONS
+from ..eval.regions import DISTANCE_REGIONS, MOTION_REGIONS, REGIONS
 from ..lightning.curves import plot_curves, plot_seed_bands, read_curves
 
 __all__ = ["LOSS_LABELS", "format_tables", "plot_ablation_curves", "write_results"]
@@ -120,12 +120,30 @@ def format_tables(results: Results, reference: str | None = None) -> str:
                   "| Method | Δ mean error (deg) | runs where NormalNet is better |", "|---|---|---|", *net_vs_depth]
     lines += format_region_table(results, reference=reference)
     lines += format_region_table(results, MOTION_REGIONS, MOTION_TITLE, reference)
+    lines += format_region_table(results, DISTANCE_REGIONS, DISTANCE_TITLE, reference)
+    lines += format_normals_by_distance(results)
     return "\n".join(lines)
 
 
 REGION_TITLE = ("**abs_rel by region** (tilted: true normal > 30° from fronto-parallel; low texture: blurred image "
                 "gradient < 0.01 per pixel)")
 MOTION_TITLE = "**abs_rel on moving and static pixels** (the moving street: pixels of cars that move on their own)"
+DISTANCE_TITLE = "**abs_rel by true distance** (near: closer than 20 m)"
+
+
+def format_normals_by_distance(results: Results) -> list[str]:
+    """Mean normal errors on the near and far pixels, per source: far away a slope is a sub-pixel disparity, so
+    the near pixels are where normals can be judged (selfsup_geo.eval.regions)."""
+    rows = []
+    for loss, runs in results.items():
+        for source, name in (("normals_net", "NormalNet"), ("normals_from_depth", "depth")):
+            cells = [[r.get(f"{region}_{source}_mean") for r in runs.values()] for region in DISTANCE_REGIONS]
+            if not all(math.isnan(_mean_std(c)[0]) for c in cells):
+                rows.append(f"| {label(loss)} | {name} | " + " | ".join(_cell(c, 2) for c in cells) + " |")
+    if not rows:
+        return []
+    return ["", "**Normals by true distance** (mean error, degrees; near: closer than 20 m)", "",
+            "| Method | normals from | near | far |", "|---|---|---|---|", *rows]
 
 
 def format_region_table(results: Results, columns: tuple[str, ...] = REGION_COLUMNS,

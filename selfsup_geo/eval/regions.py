@@ -13,7 +13,10 @@ camera). :func:`region_masks` splits the pixels with ground truth accordingly:
   ``fronto`` is the rest;
 - and their four intersections (``low_texture_tilted`` ...);
 - where the sample says which pixels move on their own (the moving street, ``moving_mask``): ``moving`` and
-  ``static`` (:data:`MOTION_REGIONS`), where photometric consistency with the ego motion is wrong.
+  ``static`` (:data:`MOTION_REGIONS`), where photometric consistency with the ego motion is wrong;
+- where the true depth is given: ``near`` (closer than ``near_m``, 20 m) and ``far`` (:data:`DISTANCE_REGIONS`).
+  A surface's slope is a sub-pixel disparity far away (at 64x208 the stereo disparity beyond 20 m is one or two
+  pixels), so normals, from depth or from NormalNet, are judged fairly on the near pixels (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -26,11 +29,13 @@ from kornia.filters import gaussian_blur2d, spatial_gradient
 
 from .metrics import angular_error_deg, compute_depth_metrics
 
-__all__ = ["MOTION_REGIONS", "REGIONS", "region_masks", "region_metrics", "tilt_from_fronto_parallel_deg"]
+__all__ = ["DISTANCE_REGIONS", "MOTION_REGIONS", "REGIONS", "region_masks", "region_metrics",
+           "tilt_from_fronto_parallel_deg"]
 
 REGIONS = ("low_texture", "textured", "tilted", "fronto", "low_texture_tilted", "low_texture_fronto",
            "textured_tilted", "textured_fronto")
 MOTION_REGIONS = ("moving", "static")
+DISTANCE_REGIONS = ("near", "far")
 
 
 def tilt_from_fronto_parallel_deg(normals: torch.Tensor) -> torch.Tensor:
@@ -46,19 +51,23 @@ def texture_magnitude(image: torch.Tensor) -> torch.Tensor:
 
 def region_masks(image: torch.Tensor, normals_gt: torch.Tensor, valid: torch.Tensor,
                  texture_threshold: float = 0.01, tilt_deg: float = 30.0,
-                 moving: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-    """(B, 1, H, W) bool masks of :data:`REGIONS` (and :data:`MOTION_REGIONS` when ``moving`` is given), each
-    within ``valid``.
+                 moving: torch.Tensor | None = None, depth_gt: torch.Tensor | None = None,
+                 near_m: float = 20.0) -> dict[str, torch.Tensor]:
+    """(B, 1, H, W) bool masks of :data:`REGIONS` (and :data:`MOTION_REGIONS` when ``moving`` is given,
+    :data:`DISTANCE_REGIONS` when ``depth_gt`` is), each within ``valid``.
 
     Args:
         image: (B, 3, H, W) reference image in [0, 1].
         normals_gt: (B, 3, H, W) true unit normals.
         valid: (B, 1, H, W) bool, pixels with ground truth.
         moving: (B, 1, H, W) bool, pixels whose surface moves independently of the static world, or None.
+        depth_gt: (B, 1, H, W) true depth in metres, or None; ``near`` is ``depth_gt < near_m``.
     """
     if not (texture_threshold > 0 and 0 < tilt_deg < 90 and math.isfinite(texture_threshold)):
         raise ValueError(f"texture_threshold must be > 0 and tilt_deg in (0, 90), got {texture_threshold}, "
                          f"{tilt_deg}")
+    if not (near_m > 0 and math.isfinite(near_m)):
+        raise ValueError(f"near_m must be a positive distance in metres, got {near_m}")
     low = texture_magnitude(image) < texture_threshold
     tilted = tilt_from_fronto_parallel_deg(normals_gt.float()) > tilt_deg
     base = {"low_texture": low, "textured": ~low, "tilted": tilted, "fronto": ~tilted}
@@ -69,6 +78,9 @@ def region_masks(image: torch.Tensor, normals_gt: torch.Tensor, valid: torch.Ten
     if moving is not None:
         moving = moving.bool()
         masks.update(moving=moving, static=~moving)
+    if depth_gt is not None:
+        near = depth_gt < near_m
+        masks.update(near=near, far=~near)
     return {k: m & valid for k, m in masks.items()}
 
 
@@ -76,7 +88,7 @@ def region_metrics(image: torch.Tensor, normals_gt: torch.Tensor, gt: torch.Tens
                    valid: torch.Tensor, sources: dict[str, torch.Tensor],
                    moving: torch.Tensor | None = None) -> dict[str, float]:
     """One image's depth abs_rel / a1 and normals' mean angular errors within each region of :func:`region_masks`,
-    and each region's share of the valid pixels (``<region>_fraction``).
+    and each region's share of the valid pixels (``<region>_fraction``); the distance regions come from ``gt``.
 
     Args:
         image, normals_gt: (1, 3, H, W); gt, depth: (1, 1, H, W) depths in metres; valid: (1, 1, H, W) bool;
@@ -84,7 +96,7 @@ def region_metrics(image: torch.Tensor, normals_gt: torch.Tensor, gt: torch.Tens
         moving: (1, 1, H, W) bool or None, see :func:`region_masks`.
     """
     out = {}
-    for region, mask in region_masks(image, normals_gt, valid, moving=moving).items():
+    for region, mask in region_masks(image, normals_gt, valid, moving=moving, depth_gt=gt).items():
         out[f"{region}_fraction"] = float(mask.sum() / valid.sum().clamp_min(1))
         if mask.any():
             m = compute_depth_metrics(gt[mask], depth[mask])
