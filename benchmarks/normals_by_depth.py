@@ -30,6 +30,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from selfsup_geo.checkpoint import load_module
+from selfsup_geo.eval.metrics import angular_error_deg
 from selfsup_geo.geometry.normals import normals_from_depth
 
 BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 80.0))
@@ -37,8 +38,8 @@ BLURS = (1.0, 2.0, 4.0)
 
 
 def angles(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Angular errors in degrees at ``mask``: pred, gt (B, 3, H, W) unit normals, mask (B, H, W)."""
-    return torch.rad2deg(torch.acos((pred * gt).sum(1).clamp(-1.0, 1.0)))[mask]
+    """Angular errors in degrees at ``mask`` (the evaluation's own): pred, gt (B, 3, H, W), mask (B, H, W)."""
+    return angular_error_deg(gt, pred, dim=1)[mask]
 
 
 def blurred_depth(depth: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -56,7 +57,7 @@ def errors_of(module, batches) -> dict[str, torch.Tensor]:
     rows: dict[str, list[torch.Tensor]] = {}
     with torch.no_grad():
         for batch in batches:
-            pred = module._full_resolution(batch["image"], None)
+            pred = module(batch["image"])  # full resolution: depth, and normals where there is a NormalNet
             depth = pred["depth"].float().clamp(module.min_depth, module.max_depth)
             gt_depth = batch["depth_gt"].float()[:, 0]
             valid = (gt_depth > module.min_depth) & (gt_depth < module.max_depth)
