@@ -36,6 +36,32 @@ def test_backproject_project_round_trip():
     assert torch.allclose(z, depth)
 
 
+@pytest.mark.parametrize("k_batch", [1, 2])
+def test_backproject_and_project_equal_kornia_in_value_and_gradient(k_batch):
+    """The fast forms (shared rays, one matrix product) against kornia's depth_to_3d_v2 and project_points."""
+    from kornia.geometry.camera.perspective import project_points
+    from kornia.geometry.depth import depth_to_3d_v2
+
+    K = kitti_like_K(H, W, batch=k_batch).double()
+    K[:, 0, 1] = 0.0  # kornia's projection has no skew term
+    depth = (torch.rand(2, 1, H, W, dtype=torch.float64) * 30 + 2).requires_grad_()
+    ours = backproject(depth, K)
+    theirs = depth_to_3d_v2(depth[:, 0], K.expand(2, 3, 3)).permute(0, 3, 1, 2)
+    torch.testing.assert_close(ours, theirs, rtol=1e-12, atol=1e-12)
+    g = torch.randn_like(ours)
+    torch.testing.assert_close(torch.autograd.grad(ours, depth, g)[0], torch.autograd.grad(theirs, depth, g)[0])
+
+    points = (torch.randn(2, 3, H, W, dtype=torch.float64) + torch.tensor([0.0, 0.0, 8.0]).view(1, 3, 1, 1)
+              ).requires_grad_()
+    pixels, z = project(points, K)
+    reference = project_points(points.permute(0, 2, 3, 1), K.expand(2, 3, 3)[:, None, None])
+    torch.testing.assert_close(pixels, reference, rtol=1e-10, atol=1e-9)
+    assert torch.equal(z, points[:, 2:3])
+    g = torch.randn_like(pixels)
+    torch.testing.assert_close(torch.autograd.grad(pixels, points, g)[0],
+                               torch.autograd.grad(reference, points, g)[0], rtol=1e-9, atol=1e-9)
+
+
 def test_backproject_follows_camera_convention():
     K = kitti_like_K(H, W)
     points = backproject(torch.full((1, 1, H, W), 10.0, dtype=torch.float64), K)

@@ -7,7 +7,6 @@ v = row), as in OpenCV and kornia, so ``grid_sample(..., align_corners=True)`` a
 from __future__ import annotations
 
 import torch
-from kornia.geometry.camera.perspective import project_points
 from kornia.geometry.depth import depth_to_3d_v2
 
 from ._checks import check_map, check_matrix
@@ -49,14 +48,21 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """
     check_map("depth", depth, 1)
     check_matrix("K", K, 3, batch=depth.shape[0])
-    K = K.expand(depth.shape[0], 3, 3)
-    # kornia gives (B, H, W, 3); an NCHW-contiguous copy makes the per-component maths downstream (normals,
-    # transforms) run on unit-stride maps, which is faster on the CPU than on a channels-last view.
-    return depth_to_3d_v2(depth[:, 0], K).permute(0, 3, 1, 2).contiguous()
+    # D times kornia's rays K^-1 p (shared by every depth map of the same K and size inside shared_geometry):
+    # the values of kornia's depth_to_3d_v2(depth, K), 4x faster forward + backward at 128x416 than that call,
+    # which builds the rays again and returns a channels-last map; the product is NCHW-contiguous, so the
+    # per-component maths downstream (normals, transforms) runs on unit-stride maps.
+    return depth * pixel_rays(K, *depth.shape[-2:])
 
 
 def project(points: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Project camera-frame points to pixels.
+    """Project camera-frame points to pixels: ``p = (K X)_{u,v} / (K X)_z``.
+
+    The same pixels as kornia's ``project_points`` (to float32 rounding, tested), for intrinsics whose last row
+    is (0, 0, 1), written as one batched matrix product and a division on unit-stride maps: kornia's takes a
+    channels-last (B, H, W, 3) view and broadcasts K over every pixel, 2.6x slower forward + backward at
+    128x416 on the CPU, and it is called by every warp of the loss (docs/benchmarks.md, "the loss's building
+    blocks").
 
     Args:
         points: (B, 3, H, W) points.
@@ -64,13 +70,15 @@ def project(points: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.
 
     Returns:
         pixels (B, H, W, 2) as (u, v), and z (B, 1, H, W). Pixels of points with z <= 0 are meaningless;
-        callers mask them with ``z > 0``.
+        callers mask them with ``z > 0`` (and give such points a safe z before projecting: there is no guard
+        against a zero z here).
     """
     check_map("points", points, 3)
     check_matrix("K", K, 3, batch=points.shape[0])
-    pts = points.permute(0, 2, 3, 1)  # (B, H, W, 3)
-    uv = project_points(pts, K.expand(points.shape[0], 3, 3)[:, None, None])
-    return uv, points[:, 2:3]
+    B, _, H, W = points.shape
+    homogeneous = K.expand(B, 3, 3) @ points.reshape(B, 3, H * W)  # (B, 3, HW): z (u, v, 1)
+    uv = homogeneous[:, :2] / homogeneous[:, 2:3]
+    return uv.transpose(1, 2).reshape(B, H, W, 2), points[:, 2:3]
 
 
 def scale_intrinsics(K: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
