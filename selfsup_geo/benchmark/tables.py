@@ -39,9 +39,12 @@ Results = dict[str, dict[int, dict[str, float]]]
 def label(loss: str) -> str:
     if loss in LOSS_LABELS:
         return LOSS_LABELS[loss]
-    base = next((k for k in ("baseline", "stereo_normal", "full", "true_normals") if loss.startswith(f"tuned_{k}")),
-                None)
-    return f"{LOSS_LABELS[base]}, tuned ({loss})" if base else loss
+    for prefix, how in (("tuned_", "tuned"), ("searched_", "searched")):
+        base = next((k for k in ("baseline", "stereo_normal", "full", "true_normals") if loss.startswith(prefix + k)),
+                    None)
+        if base:
+            return f"{LOSS_LABELS[base]}, {how} ({loss})"
+    return loss
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
