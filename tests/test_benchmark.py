@@ -85,3 +85,5 @@ def test_labels_name_the_prior_a_config_uses():
     curvature = label("tuned_baseline_research_curvature")  # the smoothness is replaced, so not named
     assert "Curvature" in curvature and "Smoothness" not in curvature
     assert label("tuned_full_research_curvature").startswith("Stereo + Normal + Temporal + Inv.Depth.Curvature")
+    assert label("searched_full_research") == "Stereo + Normal + Temporal, searched (searched_full_research)"
+    assert label("my_own_loss") == "my_own_loss"
