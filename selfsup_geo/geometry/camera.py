@@ -58,7 +58,7 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
 def project(points: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Project camera-frame points to pixels: ``p = (K X)_{u,v} / (K X)_z``.
 
-    The same pixels as kornia's ``project_points`` (to float32 rounding, tested), for intrinsics whose last row
+    The same pixels as kornia's ``project_points`` (to rounding; tested in float64), for intrinsics whose last row
     is (0, 0, 1), written as one batched matrix product and a division on unit-stride maps: kornia's takes a
     channels-last (B, H, W, 3) view and broadcasts K over every pixel, 2.6x slower forward + backward at
     128x416 on the CPU, and it is called by every warp of the loss (docs/benchmarks.md, "the loss's building
