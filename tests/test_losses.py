@@ -358,3 +358,39 @@ def test_normal_direction_target_blur_keeps_a_plane_and_removes_roughness(scene)
     assert rough_blurred[inner].mean() < 0.25 * rough_exact[inner].mean()
     with pytest.raises(ValueError, match="target_blur"):
         NormalDirection(target_blur=-1)
+
+
+def test_normal_direction_half_weight_depth_is_the_inverse_variance_weighted_mean(scene):
+    from selfsup_geo.geometry import inv_depth_to_depth, normals_from_depth
+    from selfsup_geo.losses import NormalDirection
+    from selfsup_geo.losses.normal_direction import depth_trust_weight
+
+    s = scene
+    depth = inv_depth_to_depth(s["inv_depth"])
+    # The weight by hand: 1 at the camera, 1/2 at D_half, 1/5 at twice it.
+    D = torch.tensor([0.0, 10.0, 20.0], dtype=torch.float64).view(1, 1, 1, 3)
+    assert torch.allclose(depth_trust_weight(D, 10.0), torch.tensor([1.0, 0.5, 0.2], dtype=torch.float64).view(1, 1, 1, 3))
+    # Normals wrong by a known amount: the error of each pixel is 0.5 |N - N_c|^2, weighted by 1 / (1 + (D/D_half)^2).
+    g = torch.Generator().manual_seed(1)
+    normals = (s["normals"] + 0.3 * torch.randn(s["normals"].shape, generator=g, dtype=s["normals"].dtype)
+               ).requires_grad_()
+    inv = s["inv_depth"].clone().requires_grad_()
+    out = NormalDirection(detach_target=True, half_weight_depth=2.0)(normals=normals, inv_depth=inv, K=s["K"])
+    pixel = 0.5 * (normals.detach() - normals_from_depth(depth, s["K"])).pow(2).sum(1, keepdim=True)
+    w = 1.0 / (1.0 + (depth / 2.0) ** 2)
+    assert torch.allclose(out.loss, (w * pixel).sum() / w.sum(), rtol=1e-12)
+    assert not torch.allclose(out.loss, pixel.mean(), rtol=1e-3)  # the plane's depth varies: the weights matter
+    out.loss.backward()
+    assert inv.grad is None and normals.grad.abs().sum() > 0  # the weight is data, the target detached: no D grad
+    plain = NormalDirection(detach_target=True)(normals=normals.detach(), inv_depth=s["inv_depth"], K=s["K"])
+    assert torch.allclose(plain.loss, pixel.mean(), rtol=1e-12)
+    for bad in (0.0, -5.0, float("inf"), True, "far"):
+        with pytest.raises(ValueError, match="half_weight_depth"):
+            NormalDirection(half_weight_depth=bad)
+
+
+def test_half_weight_depth_reaches_the_term_from_a_config():
+    from selfsup_geo.losses import CompositeLoss
+
+    loss = CompositeLoss({"normal_direction": {"weight": 1.0, "half_weight_depth": 10}})
+    assert loss.terms["normal_direction"].half_weight_depth == 10.0
