@@ -63,6 +63,27 @@ def test_a_two_trial_sweep_writes_the_best_weights_as_a_loss_config_that_trains(
         assert _same(OmegaConf.select(resolved, key), value)
 
 
+@pytest.mark.slow
+def test_a_search_in_a_sqlite_study_resumes_with_its_earlier_trials(tmp_path):
+    """docs/training.md, "Resuming a search": the same storage and study, a new sweep dir: the study goes on."""
+    storage = f"sqlite:///{tmp_path / 'search.db'}"
+    common = ["hparams_search=baseline_weights", "hydra.sweeper.n_trials=1", "hydra.sweeper.sampler.n_startup_trials=2",
+              f"hydra.sweeper.storage={storage}", f"paths.root_dir={tmp_path}", *TINY]
+    values = []
+    for part in ("first", "second"):
+        result = _train([*common, f"hydra.sweep.dir={tmp_path / part}"], cwd=tmp_path)
+        assert result.returncode == 0, result.stderr[-3000:]
+        (trial,) = (tmp_path / part).glob("trial_*")
+        values.append(yaml.safe_load((trial / "metrics.yaml").read_text())["val/abs_rel"])
+    import optuna
+
+    study = optuna.load_study(study_name="baseline_weights", storage=storage)
+    assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
+    assert sorted(t.value for t in study.trials) == pytest.approx(sorted(values))
+    best = yaml.safe_load((tmp_path / "second" / "optimization_results.yaml").read_text())
+    assert best["best_value"] == pytest.approx(min(values))  # the best of both parts, not of the second alone
+
+
 def test_both_searches_get_the_same_budget_and_search_only_their_priors():
     from hydra import compose, initialize_config_dir
 
