@@ -48,11 +48,11 @@ def main() -> None:
             h, w = (int(x) for x in size.split("x"))
             image = torch.rand(args.batch, 3, h, w)
 
-            def nets():
+            def nets(image=image, depth_net=depth_net, normal_net=normal_net):
                 with torch.inference_mode():
                     depth_net(image), normal_net(image)
 
-            def encoders():
+            def encoders(image=image, depth_net=depth_net, normal_net=normal_net):
                 with torch.inference_mode():
                     x = normalize_image(image)
                     depth_net.encoder(x), normal_net.encoder(x)

@@ -45,7 +45,7 @@ def test_the_callback_writes_curves_and_plateau_and_keeps_its_history_in_checkpo
 
 
 def test_ablation_curves_draw_one_band_per_loss_when_there_are_several_seeds(tmp_path, monkeypatch):
-    import selfsup_geo.benchmark.tables as tables
+    from selfsup_geo.benchmark import tables
 
     def write(loss, seed, rows):
         run = tmp_path / loss / f"seed_{seed}"

@@ -25,7 +25,7 @@ def test_new_loss_term_plus_one_yaml_file(tiny_overrides):
                    *tiny_overrides])
     metrics = train(cfg)
     assert math.isfinite(metrics["train/loss_second_order"]) and metrics["train/loss_second_order"] > 0
-    assert set(k for k in metrics if k.startswith("train/loss_")) == {"train/loss_photometric",
+    assert {k for k in metrics if k.startswith("train/loss_")} == {"train/loss_photometric",
                                                                        "train/loss_second_order"}
     assert SecondOrderSmoothness.term_name == "second_order_smoothness"
 

@@ -183,8 +183,8 @@ def test_photometric_low_for_true_depth_and_pose(scene):
 
 def test_photometric_is_the_sum_of_stereo_and_temporal_halves(scene):
     s = scene
-    args = dict(image=s["image"], inv_depth=s["inv_depth"] * 1.3, K=s["K"], image_stereo=s["image_stereo"],
-                T_stereo=s["T_stereo"], image_prev=s["image_prev"], T_t_to_prev=s["T_t_to_prev"])
+    args = {"image": s["image"], "inv_depth": s["inv_depth"] * 1.3, "K": s["K"], "image_stereo": s["image_stereo"],
+                "T_stereo": s["T_stereo"], "image_prev": s["image_prev"], "T_t_to_prev": s["T_t_to_prev"]}
     both = PhotometricLoss()(**args)
     stereo = PhotometricLoss(temporal=False)(**args)
     temporal = PhotometricLoss(stereo=False)(**args)

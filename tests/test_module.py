@@ -71,8 +71,8 @@ def test_a_loss_that_needs_normals_needs_a_normal_net():
 
 def test_intensity_scale_multiplies_the_photometric_error():
     s = plane_sequence(32, 96)
-    args = dict(image=s["image"], inv_depth=s["inv_depth"] * 1.3, K=s["K"], image_stereo=s["image_stereo"],
-                T_stereo=s["T_stereo"])
+    args = {"image": s["image"], "inv_depth": s["inv_depth"] * 1.3, "K": s["K"], "image_stereo": s["image_stereo"],
+            "T_stereo": s["T_stereo"]}
     one = PhotometricLoss(temporal=False)(**args).loss
     grey = PhotometricLoss(temporal=False, intensity_scale=255.0)(**args).loss
     assert torch.allclose(grey, 255.0 * one)

@@ -23,7 +23,7 @@ def _env():
 
 
 def _run(args, cwd, timeout=600):
-    return subprocess.run([sys.executable, "-m", "selfsup_geo.train", *args], cwd=cwd, env=_env(),
+    return subprocess.run([sys.executable, "-m", "selfsup_geo.train", *args], check=False, cwd=cwd, env=_env(),
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -116,7 +116,7 @@ def test_resuming_continues_from_the_checkpoint_step(tiny_overrides, tmp_path):
     train(first)
     ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)
     assert ckpt["global_step"] == 3
-    saved_adam_step = list(ckpt["optimizer_states"][0]["state"].values())[0]["step"]
+    saved_adam_step = next(iter(ckpt["optimizer_states"][0]["state"].values()))["step"]
 
     from lightning.pytorch.callbacks import Callback
 
