@@ -36,9 +36,11 @@ def nets_only_loss(predictions) -> torch.Tensor:
 
 
 def detached(predictions):
-    """The predictions as new leaves that require grad: the loss's backward stops at them."""
-    return {k: [x.detach().requires_grad_() for x in v] if isinstance(v, list) else v.detach().requires_grad_()
-            for k, v in predictions.items()}
+    """The predictions as new leaves that require grad (float tensors; others as they are): the loss's backward
+    stops at them."""
+    def leaf(x):
+        return x.detach().requires_grad_() if torch.is_tensor(x) and x.is_floating_point() else x
+    return {k: [leaf(x) for x in v] if isinstance(v, list) else leaf(v) for k, v in predictions.items()}
 
 
 def bench_size(height: int, width: int, steps: int, warmup: int, overrides: list[str]) -> dict[str, float]:

@@ -20,22 +20,20 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_step import detached
+
 from selfsup_geo.config import compose
 from selfsup_geo.lightning.pyramid import _batch_at
-
-
-def detached(predictions):
-    """The predictions as new leaves that require grad (float tensors only): the backward stops at them."""
-    def leaf(x):
-        return x.detach().requires_grad_() if torch.is_tensor(x) and x.is_floating_point() else x
-    return {k: [leaf(x) for x in v] if isinstance(v, list) else leaf(v) for k, v in predictions.items()}
 
 
 def loss_without(loss_cfg, drop: str | None = None, keep: str | None = None):
