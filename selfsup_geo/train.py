@@ -175,6 +175,7 @@ def train(cfg: DictConfig, extra_callbacks: list[L.Callback] | None = None) -> d
     """
     check_config(cfg)
     output_dir = prepare_output_dir(cfg.paths.output_dir)
+    _refuse_to_overwrite_a_finished_job(output_dir, cfg.get("ckpt_path"))
     if cfg.get("seed") is not None:
         L.seed_everything(cfg.seed, workers=True)
     (output_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
@@ -231,6 +232,19 @@ def _run_summary(trainer: L.Trainer) -> dict[str, float]:
     log.info("training finished at step %d; %s", trainer.global_step,
              ", ".join(f"{k.removeprefix('train/')}={v:g}" for k, v in summary.items() if k != "train/global_step"))
     return summary
+
+
+def _refuse_to_overwrite_a_finished_job(output_dir: Path, ckpt_path: str | None) -> None:
+    """A sweep job whose directory holds a finished run (``metrics.yaml``) stops before it writes anything.
+
+    Sweepers number the jobs of each invocation from 0, so a sweep started again into the same
+    ``hydra.sweep.dir`` (a resumed weight search, a repeated ``-m``) would train over the earlier jobs' checkpoints
+    and metrics. Only a job told to resume (``ckpt_path=...``) may continue in such a directory.
+    """
+    if _is_multirun() and ckpt_path is None and (output_dir / "metrics.yaml").exists():
+        raise ConfigError(f"{output_dir} holds a finished run of an earlier sweep (metrics.yaml), which this job "
+                          "would overwrite: give the sweep its own hydra.sweep.dir=... (a weight search continues "
+                          "from its hydra.sweeper.storage, docs/training.md, 'Resuming a search')")
 
 
 def _is_multirun() -> bool:

@@ -106,3 +106,4 @@ def test_tuned_loss_config_sets_the_searched_weights_and_refuses_other_keys():
         tuned_loss_config(loss, {"model.optimizer.lr": 1e-4})
     with pytest.raises(KeyError, match="terms are: photometric, depth_normal"):
         tuned_loss_config(loss, {"loss.terms.normal_direction.weight": 1.0})
+

@@ -100,3 +100,17 @@ def test_a_failed_job_returns_nan_and_records_its_traceback(tmp_path, multirun_j
                           "positive integer, got 0",
                 "during_training": "NonFiniteError: step 1 "}[failure]
     assert failed.startswith(expected) and "Traceback" in failed
+
+
+def test_a_job_refuses_to_overwrite_a_finished_run_of_an_earlier_sweep(tmp_path, multirun_job):
+    (tmp_path / "metrics.yaml").write_text("val/abs_rel: 0.25\n")
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"the earlier run's weights")
+    value = run(multirun_job(tmp_path, TINY))
+    assert math.isnan(value)
+    failed = (tmp_path / "failed.txt").read_text()
+    assert failed.startswith(f"ConfigError: {tmp_path} holds a finished run of an earlier sweep")
+    assert "hydra.sweep.dir" in failed
+    assert (tmp_path / "metrics.yaml").read_text() == "val/abs_rel: 0.25\n"
+    assert (tmp_path / "checkpoints" / "last.ckpt").read_bytes() == b"the earlier run's weights"
+    assert not (tmp_path / "config_resolved.yaml").exists()
