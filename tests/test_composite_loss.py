@@ -46,6 +46,18 @@ def test_total_is_the_weighted_sum_and_every_term_is_logged(name, inputs):
         assert out.maps[k].shape == (1, 1, 32, 96)
 
 
+@pytest.mark.parametrize("name", sorted(p.stem for p in CONF.glob("*.yaml")))
+def test_every_shipped_loss_config_builds_and_evaluates(name, inputs, tmp_path):
+    from selfsup_geo.config import compose
+
+    loss = instantiate(compose([f"loss={name}", f"paths.output_dir={tmp_path}"]).loss)  # with its defaults list
+    available = {**inputs, "depth_gt": 1.0 / inputs["inv_depth"], "normals_gt": inputs["normals"]}
+    missing = loss.required_inputs - set(available)
+    assert not missing, f"conf/loss/{name}.yaml needs inputs no batch or prediction has: {sorted(missing)}"
+    out = loss({k: available[k] for k in loss.required_inputs})
+    assert torch.isfinite(out.total) and set(out.raw) == set(loss.weights)
+
+
 def test_terms_match_their_functional_twins(inputs):
     out = load("full")(inputs)
     s = inputs
