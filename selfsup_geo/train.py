@@ -20,7 +20,6 @@ import lightning as L
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
-from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -32,6 +31,8 @@ from .lightning.reliability import (
     NonFiniteGuard,
     RNGStateCheckpoint,
     SweepSummary,
+    is_multirun,
+    overwrites_a_finished_job,
     record_failure,
     resume_training_data_exactly,
 )
@@ -175,7 +176,9 @@ def train(cfg: DictConfig, extra_callbacks: list[L.Callback] | None = None) -> d
     """
     check_config(cfg)
     output_dir = prepare_output_dir(cfg.paths.output_dir)
-    _refuse_to_overwrite_a_finished_job(output_dir, cfg.get("ckpt_path"))
+    overwrite = overwrites_a_finished_job(output_dir, cfg.get("ckpt_path"))
+    if overwrite:
+        raise ConfigError(overwrite)
     if cfg.get("seed") is not None:
         L.seed_everything(cfg.seed, workers=True)
     (output_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
@@ -234,23 +237,6 @@ def _run_summary(trainer: L.Trainer) -> dict[str, float]:
     return summary
 
 
-def _refuse_to_overwrite_a_finished_job(output_dir: Path, ckpt_path: str | None) -> None:
-    """A sweep job whose directory holds a finished run (``metrics.yaml``) stops before it writes anything.
-
-    Sweepers number the jobs of each invocation from 0, so a sweep started again into the same
-    ``hydra.sweep.dir`` (a resumed weight search, a repeated ``-m``) would train over the earlier jobs' checkpoints
-    and metrics. Only a job told to resume (``ckpt_path=...``) may continue in such a directory.
-    """
-    if _is_multirun() and ckpt_path is None and (output_dir / "metrics.yaml").exists():
-        raise ConfigError(f"{output_dir} holds a finished run of an earlier sweep (metrics.yaml), which this job "
-                          "would overwrite: give the sweep its own hydra.sweep.dir=... (a weight search continues "
-                          "from its hydra.sweeper.storage, docs/training.md, 'Resuming a search')")
-
-
-def _is_multirun() -> bool:
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-
-
 def run(cfg: DictConfig) -> float | None:
     """What ``python -m selfsup_geo.train`` does with the composed config: train and return ``optimized_metric``.
 
@@ -261,7 +247,7 @@ def run(cfg: DictConfig) -> float | None:
     try:
         metrics = train(cfg)
     except Exception as err:
-        if _is_multirun():
+        if is_multirun():
             path = record_failure(_job_dir(cfg), err)
             log.error("job failed: %s: %s (traceback in %s)", type(err).__name__, err, path)
             return float("nan")

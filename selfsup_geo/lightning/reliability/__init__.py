@@ -24,7 +24,7 @@ from .resume import (
     resume_training_data_exactly,
 )
 from .sweep import FAILED_FILE as FAILED_FILE  # outside __all__, as before the split
-from .sweep import SweepSummary, record_failure
+from .sweep import SweepSummary, is_multirun, overwrites_a_finished_job, record_failure
 
 __all__ = [
     "AtomicCheckpointIO",
@@ -36,7 +36,9 @@ __all__ = [
     "ResumableSampler",
     "SweepSummary",
     "atomic_torch_save",
+    "is_multirun",
     "make_resumable",
+    "overwrites_a_finished_job",
     "record_failure",
     "resume_training_data_exactly",
 ]

@@ -9,12 +9,33 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback as HydraCallback
+from hydra.types import RunMode
 from omegaconf import OmegaConf
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FAILED_FILE", "SweepSummary", "record_failure"]
+__all__ = ["FAILED_FILE", "SweepSummary", "is_multirun", "overwrites_a_finished_job", "record_failure"]
+
+
+def is_multirun() -> bool:
+    """Whether this process is a job of a Hydra multirun (a sweep)."""
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def overwrites_a_finished_job(output_dir: Path, ckpt_path: str | None) -> str | None:
+    """Why a sweep job must not train in ``output_dir`` (it holds a finished run, ``metrics.yaml``), or None.
+
+    Sweepers number the jobs of each invocation from 0, so a sweep started again into the same
+    ``hydra.sweep.dir`` (a resumed weight search, a repeated ``-m``) would train over the earlier jobs' checkpoints
+    and metrics. Only a job told to resume (``ckpt_path=...``) may continue in such a directory.
+    """
+    if is_multirun() and ckpt_path is None and (Path(output_dir) / "metrics.yaml").exists():
+        return (f"{output_dir} holds a finished run of an earlier sweep (metrics.yaml), which this job would "
+                "overwrite: give the sweep its own hydra.sweep.dir=... (a weight search continues from its "
+                "hydra.sweeper.storage, docs/training.md, 'Resuming a search')")
+    return None
 
 FAILED_FILE = "failed.txt"
 
