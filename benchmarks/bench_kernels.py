@@ -6,7 +6,8 @@ Each line times one speed-up against what it replaced, interleaved in the same p
 checking that both give the same values:
 
 - mean-cross-product normals, forward + backward: component maps (``normals_from_depth``) vs ``torch.linalg.cross``
-  and ``F.normalize`` over the channel dimension;
+  and ``F.normalize`` over the channel dimension, and its written-out gradient vs autograd through the same
+  component maps;
 - edge-weight gradients: kornia's Sobel kernel as one depthwise convolution (``image_gradients``) vs
   ``kornia.filters.spatial_gradient``, which convolves every channel as a one-channel image;
 - the batch pyramid of the loss (3 coarser levels of the 3 images): pooling each level from the one before vs
@@ -34,10 +35,27 @@ from bench_step import detached
 from reference_loss import _mean_cross_product_normals
 
 from selfsup_geo.config import compose
-from selfsup_geo.geometry import normals_from_depth
+from selfsup_geo.geometry import backproject, normals_from_depth
+from selfsup_geo.geometry.normals import neighbour_differences
 from selfsup_geo.geometry.memo import shared_geometry
 from selfsup_geo.lightning.module import _batch_at, _level_size
 from selfsup_geo.losses.base import image_gradients
+
+
+def _component_normals_autograd(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """``normals_from_depth`` as it was before its gradient was written out: the same component maps, recorded
+    op by op by autograd."""
+    points = backproject(depth, K)
+    right, down, left, up = (d.unbind(1) for d in neighbour_differences(points))
+    s = [0.0, 0.0, 0.0]
+    for (ax, ay, az), (bx, by, bz) in ((right, down), (down, left), (left, up), (up, right)):
+        n = (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
+        inv = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).clamp_min(eps * eps).rsqrt()
+        s = [acc + c * inv for acc, c in zip(s, n)]
+    X, Y, Z = points.unbind(1)
+    scale = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).clamp_min(eps * eps).rsqrt()
+    scale = torch.where(s[0] * X + s[1] * Y + s[2] * Z > 0, -scale, scale)
+    return torch.stack([c * scale for c in s], 1)
 
 
 def interleaved(fns: dict, repeats: int) -> dict[str, float]:
@@ -74,6 +92,11 @@ def main() -> None:
     report("normals from depth, fwd+bwd", interleaved({
         "components": lambda: normals_from_depth(depth, K).sum().backward(),
         "linalg.cross + F.normalize": lambda: _mean_cross_product_normals(depth, K).sum().backward(),
+    }, args.repeats), f"max difference {diff:.1e}")
+    diff = (normals_from_depth(depth, K) - _component_normals_autograd(depth, K)).abs().max().item()
+    report("normals from depth, fwd+bwd", interleaved({
+        "written-out gradient": lambda: normals_from_depth(depth, K).sum().backward(),
+        "autograd, component maps": lambda: _component_normals_autograd(depth, K).sum().backward(),
     }, args.repeats), f"max difference {diff:.1e}")
 
     image = inputs["image"]

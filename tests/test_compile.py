@@ -14,7 +14,7 @@ import torch.nn.functional as F
 
 from selfsup_geo.geometry import backproject, normals_from_depth, stereo_transform
 from selfsup_geo.geometry.memo import memoized, shared_geometry
-from selfsup_geo.geometry.normals import _cross, _inv_norm, neighbour_differences
+from selfsup_geo.geometry.normals import mean_cross_normals, neighbour_differences
 from selfsup_geo.losses import CompositeLoss
 
 FULL = {  # the six terms at the paper weights (conf/loss/full.yaml)
@@ -29,6 +29,18 @@ GRAD_KEYS = ("inv_depth", "inv_depth_prev", "normals", "normals_prev", "T_t_to_p
 
 
 # ---- the border differences: F.pad(mode="replicate") written without it --------------------------------------
+
+
+def _cross(a, b):
+    """``a x b`` of vectors given as their three component maps (B, H, W)."""
+    ax, ay, az = a
+    bx, by, bz = b
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+def _inv_norm(x, y, z, eps):
+    """``1 / max(|(x, y, z)|, eps)`` of component maps."""
+    return (x * x + y * y + z * z).clamp_min(eps * eps).rsqrt()
 
 
 def _replicate_pad_differences(x):
@@ -116,6 +128,34 @@ def test_normals_default_eps_gradient_is_the_exact_one():
     err_old = (g32_old.double() - clean).abs().max().item()
     assert err_new < 1e-4 * clean.abs().max().item()
     assert err_old > 100 * err_new  # the float32 noise of the old border gradients, gone
+
+
+@pytest.mark.parametrize("shape", [(3, 9, 13), (1, 1, 6), (1, 5, 1), (2, 2, 2)])
+def test_written_out_gradient_is_autograds_on_rough_depth(shape):
+    """The mean-cross-product normals' hand-written backward against autograd through the same formulation
+    (``_normals_replicate_pad``, eps 1e-3 so its border gradients are clean), float64, on a depth rough enough that
+    pixels turn to face the camera and pairs of differences nearly vanish; plus torch's gradcheck."""
+    B, H, W = shape
+    g = torch.Generator().manual_seed(7)
+    depth = (3 + 2 * torch.rand(B, 1, H, W, generator=g, dtype=torch.float64)).requires_grad_(True)
+    K = torch.tensor([[4.0, 0.0, W / 2], [0.0, 4.0, H / 2], [0.0, 0.0, 1.0]], dtype=torch.float64).repeat(B, 1, 1)
+    upstream = torch.randn(B, 3, H, W, generator=g, dtype=torch.float64)
+    new, old = normals_from_depth(depth, K, 1e-3), _normals_replicate_pad(depth, K, 1e-3)
+    torch.testing.assert_close(new, old, rtol=0, atol=1e-12)
+    g_new, = torch.autograd.grad((new * upstream).sum(), depth)
+    g_old, = torch.autograd.grad((old * upstream).sum(), depth)
+    torch.testing.assert_close(g_new, g_old, rtol=0, atol=1e-10)
+    assert torch.autograd.gradcheck(lambda d: normals_from_depth(d, K, 1e-3), (depth,))
+
+
+def test_mean_cross_normals_of_points_and_second_order_refused():
+    depth, K, upstream = _depth_and_K()
+    points = backproject(depth, K).requires_grad_(True)
+    assert torch.autograd.gradcheck(mean_cross_normals, (points,))
+    upstream.requires_grad_(True)
+    g_points, = torch.autograd.grad((mean_cross_normals(points) * upstream).sum(), points, create_graph=True)
+    with pytest.raises(RuntimeError, match="twice"):  # the backward is written out once, not differentiable again
+        g_points.sum().backward()
 
 
 @pytest.mark.slow

@@ -7,11 +7,13 @@ fronto-parallel plane has N = (0, 0, -1). (kornia's ``depth_to_normals`` returns
 from __future__ import annotations
 
 import torch
+from torch.autograd.function import once_differentiable
 
 from ._checks import check_map, check_matrix
 from .camera import backproject
 
-__all__ = ["neighbour_differences", "normals_from_depth", "orient_to_camera", "rotate_normals", "unit_vectors"]
+__all__ = ["mean_cross_normals", "neighbour_differences", "normals_from_depth", "orient_to_camera", "rotate_normals",
+           "unit_vectors"]
 
 
 def unit_vectors(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -55,16 +57,117 @@ def neighbour_differences(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, 
             torch.cat([zx, -dx], -1), torch.cat([zy, -dy], -2))
 
 
-def _cross(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
-    """``a x b`` of vectors given as their three component maps (B, H, W)."""
+def _border_zero_differences(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Right, down, left and up differences ``x(q) - x(p)`` of a (B, H, W) component map, 0 where q is outside
+    (the values of :func:`neighbour_differences`), each written straight into its own map."""
+    right, down, left, up = (torch.empty_like(x) for _ in range(4))
+    torch.sub(x[..., 1:], x[..., :-1], out=right[..., :-1])
+    torch.sub(x[..., :-1], x[..., 1:], out=left[..., 1:])
+    torch.sub(x[..., 1:, :], x[..., :-1, :], out=down[..., :-1, :])
+    torch.sub(x[..., :-1, :], x[..., 1:, :], out=up[..., 1:, :])
+    right[..., -1] = 0
+    left[..., 0] = 0
+    down[..., -1, :] = 0
+    up[..., 0, :] = 0
+    return right, down, left, up
+
+
+def _fused_cross(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+    """``a x b`` of component maps, each component one product and one fused multiply-subtract."""
     ax, ay, az = a
     bx, by, bz = b
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    return (torch.addcmul(ay * bz, az, by, value=-1), torch.addcmul(az * bx, ax, bz, value=-1),
+            torch.addcmul(ax * by, ay, bx, value=-1))
 
 
-def _inv_norm(x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, eps: float) -> torch.Tensor:
-    """``1 / max(|(x, y, z)|, eps)`` of component maps, as :func:`unit_vectors` scales."""
-    return (x * x + y * y + z * z).clamp_min(eps * eps).rsqrt()
+def _dot_(a: tuple[torch.Tensor, ...], b: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """``<a, b>`` of component maps, into a new map."""
+    return (a[0] * b[0]).addcmul_(a[1], b[1]).addcmul_(a[2], b[2])
+
+
+def _clamped_inv_norm(v: tuple[torch.Tensor, ...], eps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``1 / max(|v|, eps)`` of component maps and where the clamp acted (there the norm carries no gradient)."""
+    squared = _dot_(v, v)
+    clamped = squared < eps * eps
+    return squared.clamp_min_(eps * eps).rsqrt_(), clamped
+
+
+class _MeanCrossNormals(torch.autograd.Function):
+    """The mean-cross-product normals of a (B, 3, H, W) point map with the gradient written out.
+
+    Forward, per pixel, with the neighbour differences a_k (right, down, left, up; 0 across a border) and
+    b_k = a_{k+1}: ``n_k = a_k x b_k``, ``u_k = n_k / max(|n_k|, eps)``, ``s = sum_k u_k``,
+    ``N = sigma s / max(|s|, eps)`` with ``sigma = -1`` where ``<s, X> > 0`` (face the camera), else 1.
+
+    Backward, from g = dL/dN (each normalisation ``v = w / |w|`` passes ``(g - v <v, g>) / |w|``, or ``g / eps``
+    where the norm was clamped, as autograd differentiates ``clamp_min``):
+    ``g_s = sigma (g - v <v, g>) / |s|``; ``g_{n_k} = (g_s - u_k <u_k, g_s>) / |n_k|``;
+    ``g_{a_k} += b_k x g_{n_k}``, ``g_{b_k} += g_{n_k} x a_k``; then each difference scatters its gradient to
+    the two pixels it subtracts. The border differences are constants, so what reaches them is dropped: the
+    exact gradient of :func:`neighbour_differences`' formulation, without its graph of some 400 elementwise
+    nodes (forward + backward 1.4x faster at 128x416 on the CPU, docs/benchmarks.md).
+    """
+
+    @staticmethod
+    def forward(ctx, points: torch.Tensor, eps: float) -> torch.Tensor:
+        X, Y, Z = points.unbind(1)
+        per_axis = [_border_zero_differences(c) for c in (X, Y, Z)]
+        diffs = [tuple(axis[k] for axis in per_axis) for k in range(4)]  # right, down, left, up as (x, y, z)
+        s = [torch.zeros_like(X) for _ in range(3)]
+        units, inv_norms, clamps = [], [], []
+        for k in range(4):
+            n = _fused_cross(diffs[k], diffs[(k + 1) % 4])
+            inv, clamped = _clamped_inv_norm(n, eps)
+            u = tuple(c.mul_(inv) for c in n)
+            for acc, c in zip(s, u):
+                acc.add_(c)
+            units.append(u), inv_norms.append(inv), clamps.append(clamped)
+        rho, clamp_s = _clamped_inv_norm(s, eps)
+        sigma_rho = torch.where(_dot_(s, (X, Y, Z)) > 0, -rho, rho)
+        v = [c.mul_(rho) for c in s]  # s / |s|, before the turn to the camera
+        ctx.eps = eps
+        ctx.save_for_backward(*(c for u in units for c in u), *inv_norms, *clamps, *v, sigma_rho, clamp_s,
+                              *(c for d in diffs for c in d))
+        return torch.stack([c * torch.sign(sigma_rho) for c in v], 1)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        saved = list(ctx.saved_tensors)
+        units = [tuple(saved[3 * k:3 * k + 3]) for k in range(4)]
+        inv_norms, clamps, v = saved[12:16], saved[16:20], saved[20:23]
+        sigma_rho, clamp_s = saved[23], saved[24]
+        diffs = [tuple(saved[25 + 3 * k:28 + 3 * k]) for k in range(4)]
+        g = grad.unbind(1)
+        along = _dot_(v, g).masked_fill_(clamp_s, 0)
+        g_s = [torch.addcmul(gc, vc, along, value=-1).mul_(sigma_rho) for gc, vc in zip(g, v)]
+        g_diffs = [[torch.zeros_like(g_s[0]) for _ in range(3)] for _ in range(4)]
+        for k in range(4):
+            u = units[k]
+            along = _dot_(u, g_s).masked_fill_(clamps[k], 0)
+            g_n = tuple(torch.addcmul(gc, uc, along, value=-1).mul_(inv_norms[k]) for gc, uc in zip(g_s, u))
+            for acc, c in zip(g_diffs[k], _fused_cross(diffs[(k + 1) % 4], g_n)):
+                acc.add_(c)
+            for acc, c in zip(g_diffs[(k + 1) % 4], _fused_cross(g_n, diffs[k])):
+                acc.add_(c)
+        g_points = grad.new_zeros(grad.shape)
+        for axis in range(3):
+            g_right, g_down, g_left, g_up = (g_diffs[k][axis] for k in range(4))
+            g_dx = g_right[..., :-1] - g_left[..., 1:]  # right(p) = x(p+1) - x(p) = -left(p+1)
+            g_dy = g_down[..., :-1, :] - g_up[..., 1:, :]
+            out = g_points[:, axis]
+            out[..., 1:] += g_dx
+            out[..., :-1] -= g_dx
+            out[..., 1:, :] += g_dy
+            out[..., :-1, :] -= g_dy
+        return g_points, None
+
+
+def mean_cross_normals(points: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Unit normals facing the camera of a (B, 3, H, W) map of camera-frame points, by the mean cross product
+    (see :func:`normals_from_depth`); (B, 3, H, W), differentiable with respect to ``points``."""
+    check_map("points", points, 3)
+    return _MeanCrossNormals.apply(points.contiguous(), float(eps))
 
 
 def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -75,9 +178,9 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
     camera (``<N, X> <= 0``). Borders replicate their neighbours, so the missing pairs there contribute nothing
     (:func:`neighbour_differences`: their differences are exact zeros, not ``X(p) - X(p)``).
 
-    The vectors are handled as separate (B, H, W) component maps: torch's ``linalg.cross`` and vector norms over
-    the channel dimension of an NCHW map are several times slower on the CPU than these products of components
-    (benchmarks/bench_kernels.py); the values are the same.
+    The vectors are handled as separate (B, H, W) component maps (torch's ``linalg.cross`` and vector norms
+    over the channel dimension of an NCHW map are several times slower on the CPU: benchmarks/bench_kernels.py),
+    and the gradient is written out (:class:`_MeanCrossNormals`) instead of recorded op by op.
 
     Args:
         depth: (B, 1, H, W) z-depth.
@@ -94,17 +197,7 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor, eps: float = 1e-8) 
     """
     check_map("depth", depth, 1)
     check_matrix("K", K, 3, batch=depth.shape[0])
-    points = backproject(depth, K)
-    right, down, left, up = (d.unbind(1) for d in neighbour_differences(points))
-    sx = sy = sz = 0.0
-    for a, b in ((right, down), (down, left), (left, up), (up, right)):
-        nx, ny, nz = _cross(a, b)
-        inv = _inv_norm(nx, ny, nz, eps)
-        sx, sy, sz = sx + nx * inv, sy + ny * inv, sz + nz * inv
-    X, Y, Z = points.unbind(1)
-    scale = _inv_norm(sx, sy, sz, eps)
-    scale = torch.where(sx * X + sy * Y + sz * Z > 0, -scale, scale)  # face the camera
-    return torch.stack([sx * scale, sy * scale, sz * scale], 1)
+    return mean_cross_normals(backproject(depth, K), eps)
 
 
 def rotate_normals(normals: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
