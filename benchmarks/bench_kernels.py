@@ -36,8 +36,8 @@ from reference_loss import _mean_cross_product_normals
 
 from selfsup_geo.config import compose
 from selfsup_geo.geometry import backproject, normals_from_depth
-from selfsup_geo.geometry.normals import neighbour_differences
 from selfsup_geo.geometry.memo import shared_geometry
+from selfsup_geo.geometry.normals import neighbour_differences
 from selfsup_geo.lightning.module import _batch_at, _level_size
 from selfsup_geo.losses.base import image_gradients
 
