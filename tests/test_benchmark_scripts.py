@@ -31,6 +31,7 @@ def _run(script: str, *args: str) -> str:
     ("overfit_one_batch.py", ["--steps", "1", "--", "data.height=32", "data.width=96"], "photometric  abs_rel"),
     ("loss_breakdown.py", ["--repeats", "1", "--size", "32x96", "--", *SMALL], "in no one term"),
     ("bench_sampling.py", ["--repeats", "1", "--sizes", "32x96"], "stacked / separate"),
+    ("bench_layout.py", ["--sizes", "32x96", "--steps", "1", "--", *SMALL], "NHWC / NCHW"),
     ("bench_loss_speedup.py", ["--old", str(REPO), "--sizes", "32x96", "--rounds", "1", "--repeats", "1", "--",
                                *SMALL], "relative difference 0.0e+00"),
     ("profile_step.py", ["--runs", "1", "--top", "3", "data.height=32", "data.width=96", *SMALL], "full / nets-only"),

@@ -110,3 +110,48 @@ def test_validation_reuses_the_training_predictions_for_the_metrics():
     with torch.no_grad():
         model._evaluate(batch, "val")
     assert len(calls) == 1  # one DepthNet pass for both the loss and the metrics
+
+
+FULL_TERMS = {"photometric": {"weight": 1.0}, "depth_normal": {"weight": 0.5}, "normal_direction": {"weight": 1.0},
+              "depth_temporal": {"weight": 1.0}, "normal_temporal": {"weight": 0.01}}
+
+
+def test_channels_last_nets_compute_what_nchw_nets_compute():
+    """The same weights in either layout: the same predictions, loss and gradients (float64, where only the
+    summation order differs), the nets' weights NHWC-strided, what they hand on NCHW-contiguous; in float32 the same
+    predictions and loss to oneDNN's rounding; checkpoints that load across layouts."""
+    s = {k: v.double() for k, v in plane_sequence(64, 192).items()}
+    batch = {k: s[k] for k in ("image", "image_stereo", "image_prev", "K", "T_stereo")}
+    torch.manual_seed(0)
+    nchw = _module(FULL_TERMS, loss_scales=2)
+    with torch.no_grad():  # a motion off the pixel grid: at the untrained identity pose every warp lands on whole
+        # pixels, where bilinear sampling has a kink and the pose gradient follows the sign of rounding errors
+        nchw.pose_net.out.bias.copy_(torch.tensor([0.031, -0.017, 0.43, 0.2, -0.3, 0.1]))
+    nhwc = SelfSupGeoModule(DepthNet("resnet18_small", init_inv_depth=0.05), PoseNet(), CompositeLoss(FULL_TERMS),
+                            normal_net=NormalNet("resnet18_small"), loss_scales=2, channels_last=True)
+    nhwc.load_state_dict(nchw.state_dict())
+    weights = [p for p in nhwc.parameters() if p.dim() == 4]
+    assert all(p.is_contiguous(memory_format=torch.channels_last) for p in weights)
+    assert sum(not p.is_contiguous() for p in weights) > 10  # (a 1x1 kernel is both)
+    float32 = [m(batch["image"].float())["depth"] for m in (nchw, nhwc)]
+    torch.testing.assert_close(float32[0], float32[1], rtol=1e-4, atol=1e-5)
+    outs = []
+    for model in (nchw.double(), nhwc.double()):
+        model.loss_in_float32 = False
+        preds = model.predict_geometry(batch)
+        assert all(x.is_contiguous() for v in preds.values() for x in (v if isinstance(v, list) else [v]))
+        loss = model.compute_loss(batch, preds).total
+        outs.append((preds, loss, torch.autograd.grad(loss, list(model.parameters()), allow_unused=True)))
+    (p0, l0, g0), (p1, l1, g1) = outs
+    for k in p0:
+        for a, b in zip(p0[k] if isinstance(p0[k], list) else [p0[k]], p1[k] if isinstance(p1[k], list) else [p1[k]]):
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(l0, l1, rtol=1e-10, atol=0)
+    assert sum(a is not None for a in g0) > 100
+    for a, b in zip(g0, g1):
+        if a is not None:
+            torch.testing.assert_close(a, b, rtol=1e-7, atol=1e-9 * float(a.abs().max()) + 1e-15)
+    nchw.load_state_dict(nhwc.state_dict())  # and back
+    with pytest.raises(TypeError, match="channels_last must be true or false, got 'yes'"):
+        SelfSupGeoModule(DepthNet("resnet18_small"), PoseNet(), CompositeLoss({"photometric": {"weight": 1.0}}),
+                         channels_last="yes")

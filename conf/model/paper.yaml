@@ -23,3 +23,6 @@ min_depth: 1.0e-3
 max_depth: 80.0
 loss_in_float32: true
 loss_scales: 4          # image-pyramid levels of the loss
+# NHWC-strided nets: a CPU training step in 0.72-0.77x the time (docs/benchmarks.md); on a GPU,
+# benchmarks/gpu_bench.py measures both layouts.
+channels_last: true

@@ -29,6 +29,15 @@ _NEEDS_NORMALS = {"normals", "normals_prev"}
 _NEEDS_PREV = {"inv_depth_prev", "normals_prev"}
 
 
+def _nchw(out: Any) -> Any:
+    """A net's output (a tensor, or tuples and lists of them) with every tensor NCHW-contiguous."""
+    if torch.is_tensor(out):
+        return out.contiguous()
+    if isinstance(out, (list, tuple)):
+        return type(out)(_nchw(x) for x in out)
+    return out
+
+
 class SelfSupGeoModule(L.LightningModule):
     """The paper's three nets and loss in one LightningModule.
 
@@ -62,6 +71,7 @@ class SelfSupGeoModule(L.LightningModule):
         max_depth: float = 80.0,
         loss_in_float32: bool = True,
         loss_scales: int = 1,
+        channels_last: bool = False,
     ):
         super().__init__()
         if isinstance(loss_scales, bool) or not isinstance(loss_scales, int) or not 1 <= loss_scales <= 6:
@@ -75,6 +85,15 @@ class SelfSupGeoModule(L.LightningModule):
         self.scheduler_interval, self.scheduler_monitor = scheduler_interval, scheduler_monitor
         self.min_depth, self.max_depth = float(min_depth), float(max_depth)
         self.loss_in_float32 = loss_in_float32
+        if not isinstance(channels_last, bool):
+            raise TypeError(f"channels_last must be true or false, got {channels_last!r}")
+        # NHWC-strided convolutions: oneDNN's CPU kernels run the nets' forward + backward in about 0.6x the time
+        # of NCHW ones (docs/benchmarks.md); the nets' weights are stored so and their inputs converted.
+        self.channels_last = channels_last
+        if channels_last:
+            for net in (depth_net, normal_net, pose_net):
+                if net is not None:
+                    net.to(memory_format=torch.channels_last)
         needed = loss.required_inputs
         if needed & _NEEDS_NORMALS and normal_net is None:
             raise ValueError(f"the loss uses {sorted(needed & _NEEDS_NORMALS)} but the model has no normal_net")
@@ -96,11 +115,18 @@ class SelfSupGeoModule(L.LightningModule):
             ``inv_depth`` (B, 1, H, W), ``depth`` (B, 1, H, W) in metres, and ``normals`` (B, 3, H, W) when the
             model has a NormalNet.
         """
-        inv_depth = _finest(self.depth_net(image))
+        inv_depth = _finest(self.run_net(self.depth_net, image))
         out = {"inv_depth": inv_depth, "depth": inv_depth_to_depth(inv_depth)}
         if self.normal_net is not None:
-            out["normals"] = _finest(self.normal_net(image))
+            out["normals"] = _finest(self.run_net(self.normal_net, image))
         return out
+
+    def run_net(self, net: nn.Module, *images: torch.Tensor) -> Any:
+        """``net(*images)``; with ``channels_last``, on NHWC-strided inputs, and its maps returned NCHW-contiguous,
+        the layout the loss's per-component maths runs fastest on."""
+        if not self.channels_last:
+            return net(*images)
+        return _nchw(net(*(x.contiguous(memory_format=torch.channels_last) for x in images)))
 
     # ---- extension points ------------------------------------------------------------------------------------
 
@@ -116,17 +142,17 @@ class SelfSupGeoModule(L.LightningModule):
         frames = torch.cat([image, _require(batch, "image_prev")]) if self.uses_prev_geometry else image
         out: dict[str, Any] = {}
         size = image.shape[-2:]
-        inv = _pyramid(self.depth_net(frames), size, self.loss_scales)
+        inv = _pyramid(self.run_net(self.depth_net, frames), size, self.loss_scales)
         out["inv_depth"] = [x[:B] for x in inv]
         if self.uses_prev_geometry:
             out["inv_depth_prev"] = [x[B:] for x in inv]
         if self.uses_normals:
-            normals = _pyramid(self.normal_net(frames), size, self.loss_scales, renormalise=True)
+            normals = _pyramid(self.run_net(self.normal_net, frames), size, self.loss_scales, renormalise=True)
             out["normals"] = [x[:B] for x in normals]
             if self.uses_prev_geometry:
                 out["normals_prev"] = [x[B:] for x in normals]
         if self.uses_pose:
-            out["T_t_to_prev"], _ = self.pose_net(image, _require(batch, "image_prev"))
+            out["T_t_to_prev"], _ = self.run_net(self.pose_net, image, _require(batch, "image_prev"))
         return out
 
     def extra_losses(self, inputs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
