@@ -96,3 +96,22 @@ def test_normals_by_depth_scores_every_row_of_a_checkpoint(tiny_checkpoint, tmp_
     shares = [float(r.split(",")[-1]) for r in rows[2:5]]  # the three distance bins share the scored pixels
     assert abs(sum(shares) - 1.0) < 0.02
     assert rows[1].startswith("tiny,") and (tmp_path / "rows.png").stat().st_size > 0
+
+
+def test_main_job_report_reads_runs_and_time_files(tmp_path):
+    for name, wall, abs_rel in (("old", "16:15.29", 0.296), ("new", "8:21.09", 0.252)):
+        run = tmp_path / name
+        (run / "csv").mkdir(parents=True)
+        (run / "csv" / "metrics.csv").write_text(
+            f"step,val/abs_rel,val/normals_net_mean,val/normals_from_depth_mean,train/loss\n"
+            f"9,,,,0.5\n99,0.7,61.0,71.0,\n199,{abs_rel},53.0,60.0,\n")
+        (run / "metrics.yaml").write_text(f"untrained/abs_rel: 1.04\ntest/abs_rel: {abs_rel + 0.02}\n")
+        (tmp_path / f"{name}.time").write_text(
+            f"\tUser time (seconds): 100.5\n\tSystem time (seconds): 4.5\n"
+            f"\tElapsed (wall clock) time (h:mm:ss or m:ss): {wall}\n")
+    out = tmp_path / "report.csv"
+    text = _run("main_job_report.py", "--run", f"old={tmp_path / 'old'}", "--run", f"new={tmp_path / 'new'}",
+                "--out", str(out))
+    assert "new: wall 501 s (0.514x)" in text and "final val/abs_rel 0.2520" in text
+    rows = out.read_text().splitlines()
+    assert len(rows) == 1 + 2 * 3 and rows[1].startswith("old,0,1.04") and out.with_suffix(".png").exists()
