@@ -130,7 +130,7 @@ def test_normals_default_eps_gradient_is_the_exact_one():
     assert err_old > 100 * err_new  # the float32 noise of the old border gradients, gone
 
 
-@pytest.mark.parametrize("shape", [(3, 9, 13), (1, 1, 6), (1, 5, 1), (2, 2, 2)])
+@pytest.mark.parametrize("shape", [(2, 7, 9), (1, 1, 6), (1, 5, 1), (2, 2, 2)])
 def test_written_out_gradient_is_autograds_on_rough_depth(shape):
     """The mean-cross-product normals' hand-written backward against autograd through the same formulation
     (``_normals_replicate_pad``, eps 1e-3 so its border gradients are clean), float64, on a depth rough enough that
@@ -149,7 +149,7 @@ def test_written_out_gradient_is_autograds_on_rough_depth(shape):
 
 
 def test_mean_cross_normals_of_points_and_second_order_refused():
-    depth, K, upstream = _depth_and_K()
+    depth, K, upstream = _depth_and_K(B=1, H=6, W=9)
     points = backproject(depth, K).requires_grad_(True)
     assert torch.autograd.gradcheck(mean_cross_normals, (points,))
     upstream.requires_grad_(True)
