@@ -55,6 +55,8 @@ class SelfSupGeoModule(L.LightningModule):
             uses images area-downsampled by 2**s, intrinsics to match, and the net's prediction at that scale if
             it makes one, else its finest prediction area-downsampled. Coarse levels see matches many pixels
             away, which a bilinear warp at full resolution cannot; the cost is about 4/3 of one level.
+        channels_last: store the nets' weights NHWC-strided and run them on NHWC inputs (:meth:`run_net`): the same
+            values, a CPU training step in 0.56-0.77x the time with the small nets (docs/benchmarks.md).
     """
 
     def __init__(
