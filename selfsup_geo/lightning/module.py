@@ -21,21 +21,13 @@ from ..eval.regions import region_metrics
 from ..geometry import inv_depth_to_depth, normals_from_depth
 from ..geometry.memo import shared_geometry
 from ..losses import CompositeLoss, CompositeOutput
-from .pyramid import _area_resize, _batch_at, _level_size, _pyramid  # noqa: F401 - importable from here too
+from .layout import nets_to_channels_last, run_channels_last
+from .pyramid import _area_resize, _batch_at, _finest, _level_size, _pyramid  # noqa: F401 - importable from here too
 
 __all__ = ["SelfSupGeoModule"]
 
 _NEEDS_NORMALS = {"normals", "normals_prev"}
 _NEEDS_PREV = {"inv_depth_prev", "normals_prev"}
-
-
-def _nchw(out: Any) -> Any:
-    """A net's output (a tensor, or tuples and lists of them) with every tensor NCHW-contiguous."""
-    if torch.is_tensor(out):
-        return out.contiguous()
-    if isinstance(out, (list, tuple)):
-        return type(out)(_nchw(x) for x in out)
-    return out
 
 
 class SelfSupGeoModule(L.LightningModule):
@@ -89,13 +81,9 @@ class SelfSupGeoModule(L.LightningModule):
         self.loss_in_float32 = loss_in_float32
         if not isinstance(channels_last, bool):
             raise TypeError(f"channels_last must be true or false, got {channels_last!r}")
-        # NHWC-strided convolutions: oneDNN's CPU kernels run the nets' forward + backward in about 0.6x the time
-        # of NCHW ones (docs/benchmarks.md); the nets' weights are stored so and their inputs converted.
         self.channels_last = channels_last
         if channels_last:
-            for net in (depth_net, normal_net, pose_net):
-                if net is not None:
-                    net.to(memory_format=torch.channels_last)
+            nets_to_channels_last(depth_net, normal_net, pose_net)
         needed = loss.required_inputs
         if needed & _NEEDS_NORMALS and normal_net is None:
             raise ValueError(f"the loss uses {sorted(needed & _NEEDS_NORMALS)} but the model has no normal_net")
@@ -126,9 +114,7 @@ class SelfSupGeoModule(L.LightningModule):
     def run_net(self, net: nn.Module, *images: torch.Tensor) -> Any:
         """``net(*images)``; with ``channels_last``, on NHWC-strided inputs, and its maps returned NCHW-contiguous,
         the layout the loss's per-component maths runs fastest on."""
-        if not self.channels_last:
-            return net(*images)
-        return _nchw(net(*(x.contiguous(memory_format=torch.channels_last) for x in images)))
+        return run_channels_last(net, *images) if self.channels_last else net(*images)
 
     # ---- extension points ------------------------------------------------------------------------------------
 
@@ -311,7 +297,3 @@ def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
     if key not in batch:
         raise KeyError(f"the loss needs batch key {key!r}, which this batch lacks (it has: {', '.join(batch)})")
     return batch[key]
-
-
-def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
-    return max(pred, key=lambda x: x.shape[-1]) if isinstance(pred, (list, tuple)) else pred

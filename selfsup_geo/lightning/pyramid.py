@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from ..geometry import resize_intrinsics
 from ..geometry.normals import unit_vectors
 
-__all__ = ["_area_resize", "_batch_at", "_level_size", "_pyramid"]
+__all__ = ["_area_resize", "_batch_at", "_finest", "_level_size", "_pyramid"]
 
 _IMAGE_KEYS = ("image", "image_stereo", "image_prev", "image_prev_stereo")
 
@@ -47,13 +47,18 @@ def _area_resize(x: torch.Tensor, size) -> torch.Tensor:
     return F.interpolate(x, size=tuple(size), mode="area")
 
 
+def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
+    """A net's finest prediction: the widest of a list over scales, or the one tensor."""
+    return max(pred, key=lambda x: x.shape[-1]) if isinstance(pred, (list, tuple)) else pred
+
+
 def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.Tensor]:
     """A net's output at ``levels`` pyramid levels of the input ``size``, finest first: level s is the net's own
     prediction of that size if it has one, else its finest prediction area-downsampled (unit normals renormalised).
     """
     preds = list(pred) if isinstance(pred, (list, tuple)) else [pred]
     by_size = {tuple(x.shape[-2:]): x for x in preds}
-    finest = max(preds, key=lambda x: x.shape[-1])
+    finest = _finest(preds)
     out = []
     for s in range(levels):
         level_size = _level_size(size, s)
