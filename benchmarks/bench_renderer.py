@@ -8,12 +8,15 @@ samples/s decoding files gives than rendering them). Run (one core, numpy and to
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 taskset -c 0 python benchmarks/bench_renderer.py
 
 ``--cache``: the render cache instead (``SyntheticStreetDataset(cache_dir=...)``, training defaults: augmentation
-and sensor effects on), against fresh rendering in the same run: samples/s rendering afresh, filling the cache
-(render + encode + write), reading it back from the page cache (warm) and from disk (cold: the files' pages are
-dropped first with posix_fadvise), the size of an entry, and the CPU a DataLoader worker spends per batch (items
-+ collation + the copy into shared memory that hands the batch to the main process), fresh and from the cache.
-Rates are per CPU-second of this process (``time.process_time``), so a busy second core does not skew them; wall
-times are printed too. The cache lives in a temporary directory under ``--cache-root`` (default: the system's).
+and sensor effects on), both codecs, against fresh rendering in the same run: samples/s rendering afresh, filling
+the cache (render + encode + write), reading it back from the page cache (warm) and from disk (cold: the files'
+pages are dropped first with posix_fadvise), the size of an entry, and the CPU a DataLoader worker spends per
+batch (items + collation + the copy into shared memory that hands the batch to the main process), fresh and from
+each codec's cache. Rates are per CPU-second of this process (``time.process_time``), so a busy second core does
+not skew them; wall times are printed too. The cache lives in a temporary directory under ``--cache-root``
+(default: the system's). ``--step`` also times the training step these batches feed, in the same process (the
+default trainer config's module, ``loss=full``, torch's default threads, batches from the cache): its CPU and wall
+time per batch, against which the data's CPU per batch is printed.
 
 ``--quantisation``: what rounding the images to 8 bits (as the dataset does, with or without the cache) changes in
 their statistics: the left image at t of ``--n`` samples at the first size, as rendered (float) and as delivered.
@@ -24,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import time
 
 # Single-threaded numpy BLAS before numpy loads (the renderer is elementwise, but be explicit).
@@ -40,9 +44,7 @@ from torch.utils.data import default_collate
 
 from selfsup_geo.data import SyntheticStreetDataset
 
-# Compute of a training step (batch 4, loader excluded) on the project's 2-core machine: docs/benchmarks.md, "Speed:
-# a training step" (2026-12-13). The data's CPU per batch is reported against it.
-STEP_SECONDS = {(128, 416): 0.823, (160, 608): 2.351}
+CODECS = ("compressed", "raw")
 
 
 def samples_per_second(height: int, width: int, n: int, **kwargs) -> float:
@@ -90,48 +92,96 @@ def _drop_page_cache(directory: Path) -> None:
             os.close(fd)
 
 
-def _worker_batch(ds: SyntheticStreetDataset, indices: list[int]) -> None:
-    """What a DataLoader worker does for a batch: the items, collation, and the copy into shared memory."""
-    batch = default_collate([ds[i] for i in indices])
-    for tensor in batch.values():
-        tensor.share_memory_()
+def _loader_cpu(ds: SyntheticStreetDataset, n: int, batch: int) -> float:
+    """CPU seconds of one DataLoader worker (not persistent: its time is the children's once it has exited) over
+    the first ``n`` samples in batches of ``batch``."""
+    loader = torch.utils.data.DataLoader(torch.utils.data.Subset(ds, range(n)), batch_size=batch, num_workers=1)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    for _ in loader:
+        pass
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
-def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None) -> None:
+def _loader_cpu_per_batch(ds: SyntheticStreetDataset, n: int, batch: int) -> float:
+    """CPU seconds a live DataLoader worker spends per batch: the items, collation straight into shared memory and
+    the hand-over, as in training; the worker's start-up is taken out as the difference of a pass over ``n``
+    samples and a pass over one batch."""
+    return (_loader_cpu(ds, n, batch) - _loader_cpu(ds, batch, batch)) / (n // batch - 1)
+
+
+def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None, step_steps: int) -> None:
     options = {"augment": True, "sensor_effects": True}  # the training split's defaults
     fresh = SyntheticStreetDataset("train", n + 1, height, width, **options)
     fresh[n]  # warm-up
+    rows, sizes, cached = {"fresh render": _timed(lambda i: fresh[i], n)}, {}, {}
+    batches = [list(range(b, b + batch)) for b in range(0, n - batch + 1, batch)]
+    per_batch = {}
     with tempfile.TemporaryDirectory(dir=cache_root, prefix="render_cache_bench_") as tmp:
-        cached = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp, **options)
-        fill = _timed(lambda i: cached[i], n)
-        rows = {"fresh render": _timed(lambda i: fresh[i], n), "fill (miss)": fill}
-        rows["cache, warm"] = _timed(lambda i: cached[i], n)
-        _drop_page_cache(cached.cache.directory)
-        rows["cache, cold"] = _timed(lambda i: cached[i], n)
+        for codec in CODECS:
+            ds = cached[codec] = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp,
+                                                        cache_codec=codec, **options)  # fmt: skip
+            rows[f"{codec}: fill (miss)"] = _timed(lambda i: ds[i], n)
+            rows[f"{codec}: warm"] = _timed(lambda i: ds[i], n)
+            _drop_page_cache(ds.cache.directory)
+            rows[f"{codec}: cold"] = _timed(lambda i: ds[i], n)
         rows["fresh render, again"] = _timed(lambda i: fresh[i], n)
-        rows["cache, warm, again"] = _timed(lambda i: cached[i], n)
-        size = np.mean([p.stat().st_size for p in cached.cache.directory.glob("*.zip")])
-        batches = [list(range(b, b + batch)) for b in range(0, n - batch + 1, batch)]
-        per_batch = {}
-        for name, ds in (("fresh", fresh), ("cache", cached)):
-            cpu, _ = _timed(lambda b, ds=ds: _worker_batch(ds, batches[b]), len(batches))
-            per_batch[name] = cpu / len(batches)
+        for codec in CODECS:
+            ds = cached[codec]
+            rows[f"{codec}: warm, again"] = _timed(lambda i: ds[i], n)
+            sizes[codec] = np.mean([p.stat().st_size for p in ds.cache.directory.glob("*.zip")])
+        for name, ds in (("fresh", fresh), *cached.items()):
+            per_batch[name] = _loader_cpu_per_batch(ds, n, batch)
+        step = _step_seconds(cached["raw"], batches, step_steps) if step_steps else None
     fresh_rate = 2 * n / (rows["fresh render"][0] + rows["fresh render, again"][0])
     print(f"\n{height}x{width}, augment + sensor effects, {n} samples, one core")
     for name, (cpu, wall) in rows.items():
         rate = n / cpu
-        print(f"  {name:20}: {rate:7.1f} samples/CPU-s ({1e3 * cpu / n:6.1f} ms CPU, {1e3 * wall / n:6.1f} ms wall"
+        print(f"  {name:22}: {rate:7.1f} samples/CPU-s ({1e3 * cpu / n:6.1f} ms CPU, {1e3 * wall / n:6.1f} ms wall"
               f" per sample); x{rate / fresh_rate:5.1f} fresh")
-    print(f"  entry size: {size / 1e6:.3f} MB per sample; the default splits (2000 + 64 + 200 samples): "
-          f"{size * 2264 / 1e9:.2f} GB")
-    line = (f"  worker CPU per batch of {batch} (items + collate + shared-memory copy): fresh "
-            f"{1e3 * per_batch['fresh']:.1f} ms, cache {1e3 * per_batch['cache']:.1f} ms "
-            f"(x{per_batch['fresh'] / per_batch['cache']:.1f})")
-    step = STEP_SECONDS.get((height, width))
-    if step is not None and batch == 4:
-        line += (f"; against the {step} s step of batch 4: fresh {per_batch['fresh'] / step:.1%}, "
-                 f"cache {per_batch['cache'] / step:.1%}")
-    print(line)
+    for codec, size in sizes.items():
+        print(f"  {codec} entry: {size / 1e6:.3f} MB per sample; the default splits (2000 + 64 + 200 samples): "
+              f"{size * 2264 / 1e9:.2f} GB")
+    print(f"  DataLoader worker CPU per batch of {batch} (items, collation into shared memory, hand-over): "
+          + ", ".join(f"{name} {1e3 * t:.1f} ms" for name, t in per_batch.items())
+          + f" (fresh / raw x{per_batch['fresh'] / per_batch['raw']:.1f}, "
+          f"compressed / raw x{per_batch['compressed'] / per_batch['raw']:.1f})")
+    if step is not None:
+        step_cpu, step_wall, threads = step
+        print(f"  training step of batch {batch} (compute, {threads} threads): {step_cpu:.3f} s CPU, "
+              f"{step_wall:.3f} s wall")
+        for name, t in per_batch.items():
+            print(f"    data {name:10}: {t / step_cpu:6.1%} of the step's CPU, {t / step_wall:6.1%} of its wall time")
+
+
+def _step_seconds(ds: SyntheticStreetDataset, batches: list[list[int]], steps: int) -> tuple[float, float, int]:
+    """(CPU, wall) seconds and the thread count of a training step (forward, loss, backward, Adam) on batches of ``ds``: medians of
+    ``steps`` steps after one warm-up, at torch's default thread count (restored after the one-thread data)."""
+    from hydra.utils import instantiate
+
+    from selfsup_geo.config import compose
+
+    h, w = ds.height, ds.width
+    cfg = compose(["paths.output_dir=/tmp/bench_renderer_step", "loss=full", f"data.height={h}", f"data.width={w}"])
+    model = instantiate(cfg.model, loss=instantiate(cfg.loss))
+    optimizer = model.configure_optimizers()
+    optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
+    threads, step_threads = torch.get_num_threads(), os.cpu_count() or 1
+    torch.set_num_threads(step_threads)
+    try:
+        times = []
+        for k in range(steps + 1):
+            batch = default_collate([ds[i] for i in batches[k % len(batches)]])
+            cpu, wall = time.process_time(), time.perf_counter()
+            out = model.compute_loss(batch, model.predict_geometry(batch))
+            optimizer.zero_grad()
+            out.total.backward()
+            optimizer.step()
+            if k:
+                times.append((time.process_time() - cpu, time.perf_counter() - wall))
+    finally:
+        torch.set_num_threads(threads)
+    return float(np.median([t[0] for t in times])), float(np.median([t[1] for t in times])), step_threads
 
 
 def _stats(image: np.ndarray, valid: np.ndarray) -> dict[str, float]:
@@ -174,6 +224,8 @@ def main() -> None:
     parser.add_argument("--cache-root", default=None, help="where the temporary cache goes (--cache)")
     parser.add_argument("--batch", type=int, default=4, help="batch size of the per-batch CPU figure (--cache)")
     parser.add_argument("--sizes", nargs="+", default=["128x416", "160x608"], help="HxW resolutions")
+    parser.add_argument("--step", type=int, default=0, metavar="STEPS",
+                        help="--cache: also time this many training steps, the data's share of them (0: none)")
     parser.add_argument("--quantisation", action="store_true", help="what the 8-bit images change")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -187,7 +239,7 @@ def main() -> None:
         return
     if args.cache:
         for h, w in sizes:
-            cache_mode(h, w, args.n, args.batch, args.cache_root)
+            cache_mode(h, w, args.n, args.batch, args.cache_root, args.step)
         return
     for h, w in sizes:
         for augment, sensor in ((False, False), (True, True)):

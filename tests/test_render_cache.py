@@ -103,6 +103,26 @@ def test_key_changes_with_every_option_that_changes_a_stored_sample(tmp_path):
     assert key(num_samples=50) == key(augment=True) == base
 
 
+def test_raw_codec_same_tensors_own_entries_and_checked(tmp_path):
+    """The raw codec: the fresh render's tensors on miss and hit, its own key directory beside the compressed one's,
+    larger files, CRC-checked (a flipped byte is re-rendered), and a bad codec named."""
+    fresh, raw, compressed = make(augment=True), make(tmp_path, augment=True, cache_codec="raw"), make(tmp_path)
+    assert raw.cache_key != compressed.cache_key
+    for i in range(2):
+        assert_same(raw[i], fresh[i])
+        assert_same(raw[i], fresh[i])  # the hit
+        compressed[i]
+    with zipfile.ZipFile(raw.cache.path(0)) as archive:
+        assert {info.compress_type for info in archive.infolist()} == {zipfile.ZIP_STORED}
+    assert raw.cache.path(0).stat().st_size > 2 * compressed.cache.path(0).stat().st_size
+    _flip_a_byte(raw.cache.path(1))
+    with pytest.warns(RenderCacheWarning, match=re.escape(str(raw.cache.path(1)))):
+        assert_same(raw[1], fresh[1])
+    assert_same(raw[1], fresh[1])
+    with pytest.raises(ValueError, match="codec.*'lz4'"):
+        make(tmp_path, cache_codec="lz4")
+
+
 def test_augmentation_is_applied_after_the_cache(tmp_path):
     plain, augmented = make(tmp_path), make(tmp_path, augment=True)
     assert plain.cache.directory == augmented.cache.directory
@@ -120,6 +140,8 @@ def test_stale_code_version_changes_the_key(tmp_path, monkeypatch):
     version = code_version(copy)
     assert version == code_version(PACKAGE_DIR)  # a hash of the sources, not of their location
     (copy / "preview.py").write_text((copy / "preview.py").read_text() + "\n# not part of a sample\n")
+    assert code_version(copy) == version
+    (copy / "cache.py").write_text((copy / "cache.py").read_text() + "\n# stores samples, does not make them\n")
     assert code_version(copy) == version
     (copy / "textures.py").write_text((copy / "textures.py").read_text() + "\n# an edit of the renderer\n")
     edited = code_version(copy)

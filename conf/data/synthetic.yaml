@@ -24,3 +24,7 @@ pin_memory: null        # null: pin when CUDA is available
 # job and worker; bit for bit the same tensors. 0.64 MB per sample at 128x416: 1.3 GB for the 2000 training samples.
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}
+# How an entry is stored: compressed (PNG images, zlib floats; 0.64 MB per sample at 128x416, 1.3 GB per 2000) or raw
+# (the arrays' bytes, 2.35 MB per sample, 4.7 GB per 2000; nothing to decode, ~6x less CPU per read). Each codec has
+# its own entries, so switching re-renders once.
+cache_codec: compressed

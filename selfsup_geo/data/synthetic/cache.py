@@ -7,14 +7,17 @@ so it can be stored under a key made of those and read back by any later run, sw
     <root>/<key>/<index:07d>.zip    one sample: a ZIP archive (stored, not deflated) of encoded arrays
 
 ``key`` is ``<split>-<H>x<W>-<digest>``, where the digest is a SHA-256 of the sample options, the code version
-(:func:`code_version`: a hash of the world's sources) and :data:`FORMAT_VERSION`. A change in any of them is a
-new directory; old ones are never read again (delete them to free the space).
+(:func:`code_version`: a hash of the world's sources), :data:`FORMAT_VERSION` and the codec. A change in any of
+them is a new directory; old ones are never read again (delete them to free the space).
 
-Encodings, all lossless: uint8 images (H,W,3) as PNG (OpenCV), float arrays as zlib-compressed byte planes (the
-bytes of every element regrouped by significance first, which compresses floats about twice as well as plain zlib).
-A decoded entry equals what was stored bit for bit. Every member carries the ZIP CRC-32, and an entry whose
-archive, members, names, shapes or dtypes do not match the expected layout is reported as corrupt: the caller
-(:meth:`RenderCache.get`) warns with the file's path, re-renders and rewrites it.
+Encodings, all lossless, chosen by the cache's ``codec``: ``"compressed"`` (the default) stores uint8 images (H,W,3)
+as PNG (OpenCV) and float arrays as zlib-compressed byte planes (the bytes of every element regrouped by
+significance first, which compresses floats about twice as well as plain zlib); ``"raw"`` stores every array's
+bytes as they are (3.7x the disk of ``"compressed"``, and nothing to decode: PNG and zlib decoding are about 90% of
+reading a compressed entry). A decoded entry equals what was stored bit for bit, whatever the codec. Every member
+carries the ZIP CRC-32, and an entry whose archive, members, names, shapes or dtypes do not match the expected
+layout is reported as corrupt: the caller (:meth:`RenderCache.get`) warns with the file's path, re-renders and
+rewrites it.
 
 Writes are atomic: a sample is written to a temporary file in the same directory and moved into place with
 ``os.replace``, so concurrent writers (DataLoader workers, sweep jobs, DDP ranks) filling the same entries never
@@ -39,9 +42,11 @@ import numpy as np
 
 FORMAT_VERSION = 1  # bump when the file layout or an encoding changes
 PACKAGE_DIR = Path(__file__).resolve().parent
-# Modules of the package that do not take part in producing a sample (their edits keep the cache valid).
-NOT_IN_SAMPLES = frozenset({"__main__.py", "preview.py"})
-_ZLIB_LEVEL = 6
+# Modules of the package that do not take part in producing a sample (their edits keep the cache valid). This file
+# stores samples but does not make them: a change of what it writes is a FORMAT_VERSION bump.
+NOT_IN_SAMPLES = frozenset({"__main__.py", "preview.py", "cache.py"})
+_ZLIB_LEVEL = 1  # a miss pays the encoding: level 6 took 2.3x the time of 1 for 16% smaller float members
+CODECS = ("compressed", "raw")
 
 Layout = Mapping[str, tuple[tuple[int, ...], str]]  # name -> (shape, dtype), dtype "uint8" (an image) or "float32"
 
@@ -75,17 +80,28 @@ def code_version(package_dir: str | os.PathLike = PACKAGE_DIR, extra: Iterable[s
     return digest.hexdigest()
 
 
-def cache_key(split: str, height: int, width: int, options: Mapping[str, object], version: str) -> str:
-    """Directory name of a dataset's entries: readable prefix, then a digest of everything that changes a sample."""
+def check_codec(codec: object) -> str:
+    """``codec`` if it is one of :data:`CODECS`, else a ValueError that names it."""
+    if codec not in CODECS:
+        raise ValueError(f"render cache codec must be one of {list(CODECS)}, got {codec!r}")
+    return str(codec)
+
+
+def cache_key(split: str, height: int, width: int, options: Mapping[str, object], version: str,
+              codec: str = "compressed") -> str:
+    """Directory name of a dataset's entries: readable prefix, then a digest of everything that changes a sample
+    and of the codec that stores it."""
     payload = json.dumps(
-        {"format": FORMAT_VERSION, "code": version, "split": split, "height": height, "width": width,
-         "options": dict(options)},
+        {"format": FORMAT_VERSION, "code": version, "codec": check_codec(codec), "split": split, "height": height,
+         "width": width, "options": dict(options)},
         sort_keys=True,
     )  # fmt: skip
     return f"{split}-{height}x{width}-{hashlib.sha256(payload.encode()).hexdigest()[:20]}"
 
 
-def _encode(array: np.ndarray) -> tuple[str, bytes]:
+def _encode(array: np.ndarray, codec: str = "compressed") -> tuple[str, bytes]:
+    if codec == "raw":
+        return "raw", np.ascontiguousarray(array).tobytes()
     if array.dtype == np.uint8:
         ok, png = cv2.imencode(".png", array)
         if not ok:
@@ -99,6 +115,10 @@ def _encode(array: np.ndarray) -> tuple[str, bytes]:
 
 
 def _decode(codec: str, data: bytes, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    if codec == "raw":
+        if len(data) != int(np.prod(shape)) * dtype.itemsize:
+            raise CorruptEntry(f"raw member holds {len(data)} bytes, expected {int(np.prod(shape)) * dtype.itemsize}")
+        return np.frombuffer(data, dtype).reshape(shape).copy()  # a copy: writable, as the other codecs' arrays
     if codec == "png":
         array = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if array is None or array.dtype != dtype or array.shape != shape:
@@ -127,12 +147,16 @@ class RenderCache:
         layout: what every entry holds, ``{name: (shape, dtype)}``; dtype "uint8" arrays must be (H,W,3) or (H,W)
             images (stored as PNG), dtype "float32" arrays are stored exactly. An entry that differs is corrupt.
         description: written once to ``key.json`` beside the entries, to tell people what the key stands for.
+        codec: how new entries are stored, ``"compressed"`` or ``"raw"`` (module docstring). Reading follows each
+            member's stored codec, so an entry of either codec loads.
 
     The object only holds paths, so it pickles into DataLoader workers; nothing is shared between processes but
     the files.
     """
 
-    def __init__(self, root: str | os.PathLike, key: str, layout: Layout, description: Mapping | None = None):
+    def __init__(self, root: str | os.PathLike, key: str, layout: Layout, description: Mapping | None = None,
+                 codec: str = "compressed"):
+        self.codec = check_codec(codec)
         self.root = Path(root).expanduser()
         self.key = key
         self.directory = self.root / key
@@ -217,7 +241,7 @@ class RenderCache:
                 array = arrays[name]
                 if array.shape != shape or str(array.dtype) != dtype:
                     raise ValueError(f"{name}: {array.shape} {array.dtype}, expected {shape} {dtype}")
-                codec, data = _encode(array)
+                codec, data = _encode(array, self.codec)
                 header["arrays"][name] = {"shape": list(shape), "dtype": dtype, "codec": codec}
                 archive.writestr(name, data)
             archive.writestr("layout.json", json.dumps(header))

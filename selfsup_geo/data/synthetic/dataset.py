@@ -23,7 +23,7 @@ from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
 from ..loading import SplitDataModule
-from .cache import RenderCache, cache_key, code_version
+from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
 from .traffic import check_moving_cars, scene_flow
 from .world import SyntheticWorld
@@ -68,6 +68,8 @@ class SyntheticStreetDataset(Dataset):
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
+        cache_codec: how the cache stores a sample: "compressed" (PNG and zlib, 0.64 MB at 128x416) or "raw" (the
+            bytes as they are, 2.35 MB, read without decoding; ``cache.py``). Each codec has its own entries.
 
     Images are quantised to 8 bits (k / 255) after the sensor effects and before augmentation, as a camera's are.
 
@@ -97,6 +99,7 @@ class SyntheticStreetDataset(Dataset):
         exposure_jitter: float = 0.05,
         cache_dir: str | os.PathLike | None = None,
         moving_cars: float = 0.0,
+        cache_codec: str = "compressed",
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -124,12 +127,13 @@ class SyntheticStreetDataset(Dataset):
             "sensor_effects": self.sensor_effects, "noise_std": self.noise_std,
             "exposure_jitter": self.exposure_jitter, "moving_cars": self.moving_cars,
         }  # fmt: skip
-        self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION)
+        self.cache_codec = check_codec(cache_codec)
+        self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION, self.cache_codec)
         self.cache = None
         if self.cache_dir is not None:
             description = {"split": self.split, "height": self.height, "width": self.width, **options,
-                           "code_version": CODE_VERSION}  # fmt: skip
-            self.cache = RenderCache(self.cache_dir, self.cache_key, self._layout(), description)
+                           "code_version": CODE_VERSION, "codec": self.cache_codec}  # fmt: skip
+            self.cache = RenderCache(self.cache_dir, self.cache_key, self._layout(), description, self.cache_codec)
 
     def __len__(self) -> int:
         return self.num_samples
@@ -283,6 +287,7 @@ class SyntheticDataModule(SplitDataModule):
         pin_memory: bool | None = None,
         cache_dir: str | os.PathLike | None = None,
         moving_cars: float = 0.0,
+        cache_codec: str = "compressed",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -293,6 +298,7 @@ class SyntheticDataModule(SplitDataModule):
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
             "exposure_jitter": exposure_jitter, "cache_dir": cache_dir, "moving_cars": moving_cars,
+            "cache_codec": cache_codec,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, **common)
