@@ -121,14 +121,14 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
         for codec in CODECS:
             ds = cached[codec] = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp,
                                                         cache_codec=codec, **options)  # fmt: skip
-            rows[f"{codec}: fill (miss)"] = _timed(lambda i: ds[i], n)
-            rows[f"{codec}: warm"] = _timed(lambda i: ds[i], n)
+            rows[f"{codec}: fill (miss)"] = _timed(lambda i, ds=ds: ds[i], n)
+            rows[f"{codec}: warm"] = _timed(lambda i, ds=ds: ds[i], n)
             _drop_page_cache(ds.cache.directory)
-            rows[f"{codec}: cold"] = _timed(lambda i: ds[i], n)
+            rows[f"{codec}: cold"] = _timed(lambda i, ds=ds: ds[i], n)
         rows["fresh render, again"] = _timed(lambda i: fresh[i], n)
         for codec in CODECS:
             ds = cached[codec]
-            rows[f"{codec}: warm, again"] = _timed(lambda i: ds[i], n)
+            rows[f"{codec}: warm, again"] = _timed(lambda i, ds=ds: ds[i], n)
             sizes[codec] = np.mean([p.stat().st_size for p in ds.cache.directory.glob("*.zip")])
         for name, ds in (("fresh", fresh), *cached.items()):
             per_batch[name] = _loader_cpu_per_batch(ds, n, batch)

@@ -37,8 +37,8 @@ def inputs_for(net, b, h, w, seed):
     return tuple(torch.rand(b, 3, h, w, generator=g) for _ in range(2 if net == "pose_net" else 1))
 
 
-def check_files(module, manifest, out_dir, run_file):
-    assert set(manifest["nets"]) == {"depth_net", "normal_net", "pose_net"}
+def check_files(module, manifest, out_dir, run_file, nets=("depth_net", "normal_net", "pose_net")):
+    assert set(manifest["nets"]) == set(nets)
     for net, entry in manifest["nets"].items():
         assert entry["max_abs_diff"] <= TOLERANCE
         assert [c["input"][2:] for c in entry["parity"]] == [[h, w] for _, h, w in SIZES]
@@ -53,11 +53,14 @@ def check_files(module, manifest, out_dir, run_file):
 
 
 def test_onnx_export_matches_pytorch_in_onnxruntime_at_two_resolutions(checkpoint, tmp_path):
+    # NormalNet and PoseNet: DepthNet is NormalNet's encoder-decoder with another head (and the same wrapper), and
+    # torch.export takes some 25 s a net here; the TorchScript test below exports all three.
     ort = pytest.importorskip("onnxruntime")
     cfg = compose(
         [
             f"ckpt_path={checkpoint}",
             "format=onnx",
+            "nets=[normal,pose]",
             f"output={tmp_path}",
             f"parity.sizes={[list(s) for s in SIZES]}",
         ],
@@ -72,7 +75,7 @@ def test_onnx_export_matches_pytorch_in_onnxruntime_at_two_resolutions(checkpoin
         assert [i.name for i in session.get_inputs()] == entry["inputs"]
         return session.run(None, {n: x.numpy() for n, x in zip(entry["inputs"], inputs)})
 
-    check_files(module, manifest, tmp_path, run_onnx)
+    check_files(module, manifest, tmp_path, run_onnx, nets=("normal_net", "pose_net"))
 
 
 def test_torchscript_export_matches_pytorch_at_two_resolutions(checkpoint, tmp_path):

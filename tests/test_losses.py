@@ -394,3 +394,40 @@ def test_half_weight_depth_reaches_the_term_from_a_config():
 
     loss = CompositeLoss({"normal_direction": {"weight": 1.0, "half_weight_depth": 10}})
     assert loss.terms["normal_direction"].half_weight_depth == 10.0
+
+
+@pytest.mark.parametrize("term", ["depth_normal", "depth_normal_gt", "inv_depth_smoothness"])
+def test_scale_invariant_keeps_the_value_and_removes_the_gradient_that_pushes_surfaces_away(scene, term):
+    """Float64: the same value; the plain term's gradient has a component along x -> s x (positive: shrinking the
+    inverse depth lowers it), the scale-invariant one has none in either image, and elsewhere it is unchanged."""
+    from selfsup_geo.losses.bounds import DepthNormalWithTrueNormals
+
+    noise = torch.rand((2, *scene["inv_depth"].shape[1:]), generator=torch.Generator().manual_seed(0),
+                       dtype=torch.float64)
+    inv0 = scene["inv_depth"].double().expand(2, -1, -1, -1) * torch.tensor([1.0, 2.0]).view(2, 1, 1, 1).double()
+    inv0 = inv0 + 0.02 * noise
+    normals = scene["normals"].double().expand(2, -1, -1, -1)
+    image, K = scene["image"].double().expand(2, -1, -1, -1), scene["K"].double().expand(2, -1, -1)
+    make = {"depth_normal": DepthNormalConsistency, "depth_normal_gt": DepthNormalWithTrueNormals,
+            "inv_depth_smoothness": InverseDepthSmoothness}[term]
+    inputs = {"depth_normal": {"normals": normals, "K": K}, "depth_normal_gt": {"normals_gt": normals, "K": K},
+              "inv_depth_smoothness": {}}[term]
+
+    def value_and_grad(scale_invariant):
+        inv = inv0.clone().requires_grad_()
+        out = make(scale_invariant=scale_invariant)(inv_depth=inv, image=image, **inputs)
+        out.loss.backward()
+        return out.loss.detach(), inv.grad
+
+    (plain, g_plain), (free, g_free) = value_and_grad(False), value_and_grad(True)
+    assert torch.allclose(plain, free, rtol=1e-12, atol=0)
+
+    def along_scale(g):  # the directional derivative along x -> s x, per image
+        return (g * inv0).sum(dim=(1, 2, 3))
+
+    assert (along_scale(g_plain) > 1e-3 * g_plain.abs().sum()).all()
+    assert along_scale(g_free).abs().max() < 1e-12 * g_free.abs().sum()
+    # the part of the plain gradient orthogonal to the scaling is kept: g_free = g_plain - (<g, x> / <1, x>) per image
+    mean = inv0.mean(dim=(1, 2, 3), keepdim=True)
+    expected = g_plain - along_scale(g_plain).view(2, 1, 1, 1) / (mean * inv0[0].numel())
+    assert torch.allclose(g_free, expected, rtol=1e-9, atol=1e-15)

@@ -79,7 +79,7 @@ def test_overfitting_one_batch_drives_photometric_loss_and_depth_error_down(tiny
     # The full loss with L_N's target detached and L_DN at 1.5: in the shipped (Depth-VO-Feat) units the paper's
     # weights stop depth learning at this size (docs/benchmarks.md, benchmarks/overfit_one_batch.py); this is the
     # measured weighting under which the six terms train, which is what this test is about.
-    cfg = compose(["debug=overfit", "trainer.max_steps=150", "trainer.val_check_interval=150",
+    cfg = compose(["debug=overfit", "trainer.max_steps=80", "trainer.val_check_interval=80",
                    "trainer.log_every_n_steps=1", "model/scheduler=none", "loss=full", "test=false",
                    "loss.terms.normal_direction.detach_target=true", "loss.terms.depth_normal.weight=1.5",
                    "data.batch_size=2", "seed=0", *tiny_overrides])
@@ -100,7 +100,7 @@ def test_overfitting_one_batch_drives_photometric_loss_and_depth_error_down(tiny
 
     photo0, abs_rel0 = evaluate()
     optimizer = model.configure_optimizers()
-    for _ in range(150):
+    for _ in range(80):  # 64x192: photometric 0.48x, abs_rel 0.22x of the start by step 80 (0.45x, 0.17x at 150)
         optimizer.zero_grad()
         model.compute_loss(batch, model.predict_geometry(batch)).total.backward()
         optimizer.step()

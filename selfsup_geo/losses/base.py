@@ -23,6 +23,7 @@ __all__ = [
     "image_gradients",
     "masked_mean",
     "register_term",
+    "without_scale_gradient",
 ]
 
 
@@ -132,6 +133,24 @@ def directional_edge_weights(image: torch.Tensor) -> tuple[torch.Tensor, torch.T
     """
     dx, dy = forward_differences(image.detach())
     return torch.exp(-dx.abs().mean(1, keepdim=True)), torch.exp(-dy.abs().mean(1, keepdim=True))
+
+
+def without_scale_gradient(inv_depth: torch.Tensor) -> torch.Tensor:
+    """``inv_depth`` with the same value and no gradient along a uniform scaling of each image's inverse depth.
+
+    ``D_inv * m / m`` with ``m`` the image's mean inverse depth, detached in the numerator only. A prior on the
+    inverse depth in its own units (the smoothness ``|D_inv(q) - D_inv(p)|``, L_DN's ``|D_inv(p) c_pq - D_inv(q)
+    c_pp|``) is lowered by shrinking the inverse depth, i.e. by pushing the surfaces away, and where the photometric
+    term is weak (low texture) a strong prior does exactly that. Of ``L(without_scale_gradient(x))`` the value is
+    ``L(x)``, so weights keep their meaning, and the gradient ``g`` satisfies ``<g, x> = 0`` per image: no step
+    along ``x -> s x``. (monodepth2 divides the disparity by its mean before its smoothness for the same reason,
+    after Wang et al., CVPR 2018; that changes the value and the weight's meaning too.)
+
+    Args:
+        inv_depth: (B, 1, H, W).
+    """
+    mean = inv_depth.mean(dim=(1, 2, 3), keepdim=True)
+    return inv_depth * (mean.detach() / mean)
 
 
 def pad_to_full(right: torch.Tensor, below: torch.Tensor) -> torch.Tensor:

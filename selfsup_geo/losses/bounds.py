@@ -18,7 +18,7 @@ import torch.nn.functional as F
 
 from ..geometry import inv_depth_to_depth
 from ..geometry._checks import check_map
-from .base import LossTerm, TermOutput, masked_mean, register_term
+from .base import LossTerm, TermOutput, masked_mean, register_term, without_scale_gradient
 from .depth_normal import _depth_normal
 
 __all__ = ["DepthNormalWithTrueNormals", "SupervisedDepth", "SupervisedNormals", "depth_at", "normals_at"]
@@ -80,12 +80,18 @@ class DepthNormalWithTrueNormals(LossTerm):
 
     Args:
         alpha, beta: edge weight ``exp(-alpha |grad I|^beta)``, as L_DN's.
+        scale_invariant: the term's value with no gradient along a uniform scaling of the inverse depth
+            (:func:`~selfsup_geo.losses.base.without_scale_gradient`), so a strong weight cannot lower it by
+            pushing the surfaces away; False (default) is the paper.
     """
 
-    def __init__(self, alpha: float = 1.0, beta: float = 1.0):
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0, scale_invariant: bool = False):
         super().__init__()
         self.alpha, self.beta = float(alpha), float(beta)
+        self.scale_invariant = bool(scale_invariant)
 
     def forward(self, *, inv_depth, normals_gt, K, image) -> TermOutput:
         normals, _ = normals_at(normals_gt.to(inv_depth.dtype), inv_depth.shape[-2:])
+        if self.scale_invariant:
+            inv_depth = without_scale_gradient(inv_depth)
         return TermOutput(*_depth_normal(inv_depth, normals, K, image, self.alpha, self.beta))

@@ -6,7 +6,14 @@ import torch
 
 from ..geometry import INV_DEPTH_EPS, pixel_rays
 from ..geometry._checks import check_map, check_matrix, check_same_hw
-from .base import LossTerm, TermOutput, gradient_magnitude_weight, pad_to_full, register_term
+from .base import (
+    LossTerm,
+    TermOutput,
+    gradient_magnitude_weight,
+    pad_to_full,
+    register_term,
+    without_scale_gradient,
+)
 
 __all__ = ["DepthNormalConsistency", "depth_normal_consistency", "depth_normal_residuals"]
 
@@ -77,15 +84,22 @@ class DepthNormalConsistency(LossTerm):
             into the depth and the value alone; 1 is the paper. A term weight the depth can bear (searched) need
             not be the one NormalNet learns best from: ``weight: 0.49, normal_gradient_scale: 26.5`` teaches
             NormalNet with the paper's 13 (docs/losses.md, "L_DN's two sides").
+        scale_invariant: the term's value with no gradient along a uniform scaling of the inverse depth
+            (:func:`~selfsup_geo.losses.base.without_scale_gradient`), so a strong weight cannot lower it by
+            pushing the surfaces away; False (default) is the paper.
     """
 
-    def __init__(self, alpha: float = 1.0, beta: float = 1.0, normal_gradient_scale: float = 1.0):
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0, normal_gradient_scale: float = 1.0,
+                 scale_invariant: bool = False):
         super().__init__()
         if not normal_gradient_scale >= 0:
             raise ValueError(f"normal_gradient_scale must be >= 0, got {normal_gradient_scale}")
         self.alpha, self.beta = float(alpha), float(beta)
         self.normal_gradient_scale = float(normal_gradient_scale)
+        self.scale_invariant = bool(scale_invariant)
 
     def forward(self, *, inv_depth, normals, K, image) -> TermOutput:
         normals = scale_gradient(normals, self.normal_gradient_scale)
+        if self.scale_invariant:
+            inv_depth = without_scale_gradient(inv_depth)
         return TermOutput(*_depth_normal(inv_depth, normals, K, image, self.alpha, self.beta))

@@ -15,6 +15,7 @@ from .base import (
     gradient_magnitude_weight,
     pad_to_full,
     register_term,
+    without_scale_gradient,
 )
 
 __all__ = [
@@ -105,15 +106,22 @@ class InverseDepthSmoothness(LossTerm):
     Args:
         alpha, beta: edge weight parameters (as L_DN's).
         weighting: ``gradient_magnitude`` (L_DN's G(p), default) or ``directional`` (Godard et al.).
+        scale_invariant: the term's value with no gradient along a uniform scaling of the inverse depth
+            (:func:`~selfsup_geo.losses.base.without_scale_gradient`), so a strong weight cannot lower it by
+            pushing the surfaces away; False (default) is the paper.
     """
 
-    def __init__(self, alpha: float = 1.0, beta: float = 1.0, weighting: str = "gradient_magnitude"):
+    def __init__(self, alpha: float = 1.0, beta: float = 1.0, weighting: str = "gradient_magnitude",
+                 scale_invariant: bool = False):
         super().__init__()
         if weighting not in _WEIGHTINGS:
             raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
         self.alpha, self.beta, self.weighting = float(alpha), float(beta), weighting
+        self.scale_invariant = bool(scale_invariant)
 
     def forward(self, *, inv_depth, image) -> TermOutput:
+        if self.scale_invariant:
+            inv_depth = without_scale_gradient(inv_depth)
         return TermOutput(*_inverse_depth_smoothness(inv_depth, image, self.alpha, self.beta, self.weighting))
 
 
