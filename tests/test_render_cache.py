@@ -41,6 +41,7 @@ def _no_render(*args, **kwargs):
     "options",
     [
         {"augment": True},  # the training split's defaults: augmentation and sensor effects
+        {"augment": True, "cache_codec": "compressed"},
         {"sensor_effects": False},
         {"frames_per_scene": 2, "num_prev_frames": 2, "augment": True},
     ],
@@ -103,10 +104,12 @@ def test_key_changes_with_every_option_that_changes_a_stored_sample(tmp_path):
     assert key(num_samples=50) == key(augment=True) == base
 
 
-def test_raw_codec_same_tensors_own_entries_and_checked(tmp_path):
-    """The raw codec: the fresh render's tensors on miss and hit, its own key directory beside the compressed one's,
-    larger files, CRC-checked (a flipped byte is re-rendered), and a bad codec named."""
-    fresh, raw, compressed = make(augment=True), make(tmp_path, augment=True, cache_codec="raw"), make(tmp_path)
+def test_codecs_have_their_own_entries_and_raw_ones_are_checked(tmp_path):
+    """The raw codec (the default): the fresh render's tensors on miss and hit, its own key directory beside the
+    compressed one's, larger files, CRC-checked (a flipped byte is re-rendered), and a bad codec named."""
+    fresh, raw = make(augment=True), make(tmp_path, augment=True)
+    compressed = make(tmp_path, cache_codec="compressed")
+    assert raw.cache_codec == raw.cache.codec == "raw" and compressed.cache.codec == "compressed"
     assert raw.cache_key != compressed.cache_key
     for i in range(2):
         assert_same(raw[i], fresh[i])

@@ -21,10 +21,10 @@ num_prev_frames: 1      # previous stereo pairs per sample (t-1 only)
 moving_cars: 0.0
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
-# job and worker; bit for bit the same tensors. 0.64 MB per sample at 128x416: 1.3 GB for the 2000 training samples.
+# job and worker; bit for bit the same tensors. Size: see cache_codec below.
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}
-# How an entry is stored: compressed (PNG images, zlib floats; 0.64 MB per sample at 128x416, 1.3 GB per 2000) or raw
-# (the arrays' bytes, 2.35 MB per sample, 4.7 GB per 2000; nothing to decode, ~6x less CPU per read). Each codec has
-# its own entries, so switching re-renders once.
-cache_codec: compressed
+# How an entry is stored: raw (the arrays' bytes: 2.35 MB per sample at 128x416, 4.7 GB per 2000 training samples;
+# nothing to decode, a training batch's data at 1.7% of the step's CPU) or compressed (PNG images, zlib floats: 0.67 MB,
+# 1.3 GB per 2000; 2.8% of the step). Each codec has its own entries, so switching re-renders once.
+cache_codec: raw

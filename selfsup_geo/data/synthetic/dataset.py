@@ -68,8 +68,9 @@ class SyntheticStreetDataset(Dataset):
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
-        cache_codec: how the cache stores a sample: "compressed" (PNG and zlib, 0.64 MB at 128x416) or "raw" (the
-            bytes as they are, 2.35 MB, read without decoding; ``cache.py``). Each codec has its own entries.
+        cache_codec: how the cache stores a sample: "raw" (the bytes as they are, 2.35 MB at 128x416, read without
+            decoding) or "compressed" (PNG and zlib, 0.67 MB, 2.4x the CPU per read; ``cache.py``). Each codec has
+            its own entries.
 
     Images are quantised to 8 bits (k / 255) after the sensor effects and before augmentation, as a camera's are.
 
@@ -99,7 +100,7 @@ class SyntheticStreetDataset(Dataset):
         exposure_jitter: float = 0.05,
         cache_dir: str | os.PathLike | None = None,
         moving_cars: float = 0.0,
-        cache_codec: str = "compressed",
+        cache_codec: str = "raw",
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -287,7 +288,7 @@ class SyntheticDataModule(SplitDataModule):
         pin_memory: bool | None = None,
         cache_dir: str | os.PathLike | None = None,
         moving_cars: float = 0.0,
-        cache_codec: str = "compressed",
+        cache_codec: str = "raw",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
