@@ -99,6 +99,19 @@ def test_normals_by_depth_scores_every_row_of_a_checkpoint(tiny_checkpoint, tmp_
     assert rows[1].startswith("tiny,") and (tmp_path / "rows.png").stat().st_size > 0
 
 
+def test_depth_bias_writes_a_row_per_checkpoint(tiny_checkpoint, tmp_path, monkeypatch, capsys):
+    import runpy  # in this process: the script is a few lines over the package, a subprocess would be its imports
+
+    out = tmp_path / "bias.csv"
+    monkeypatch.setattr(sys, "argv", ["depth_bias.py", str(tiny_checkpoint), "--size", "32x96", "--images", "2",
+                                      "--num-test", "2", "--csv", str(out)])
+    runpy.run_path(str(REPO / "benchmarks" / "depth_bias.py"), run_name="__main__")
+    assert "positive: too far" in capsys.readouterr().out
+    header, row = out.read_text().splitlines()
+    assert header == "run,all,low_texture,textured,low_texture_tilted,tilted,fronto,near,far"
+    assert all(abs(float(v)) < 5 for v in row.split(",")[1:2])  # a finite log ratio overall
+
+
 def test_main_job_report_reads_runs_and_time_files(tmp_path):
     for name, wall, abs_rel in (("old", "16:15.29", 0.296), ("new", "8:21.09", 0.252)):
         run = tmp_path / name

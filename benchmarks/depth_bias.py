@@ -1,0 +1,84 @@
+"""Which way a trained depth is wrong, by region: the median of log(D / D_gt) over the test split's pixels.
+
+    python benchmarks/depth_bias.py RUN_OR_CKPT [RUN_OR_CKPT ...] [--size 64x208] [--images 48] [--csv out.csv]
+
+abs_rel says how far a depth is off, not in which direction. A prior that the depth can lower by moving surfaces
+away (an inverse-depth smoothness or L_DN, both in inverse-depth units) shows as a positive median log ratio
+where the photometric term is weak; docs/losses.md, "A prior that cannot push the surfaces away". For every
+checkpoint (or run directory: its ``checkpoints/last.ckpt``) this prints the median of ``log(D / D_gt)`` over the
+valid pixels (metric depth, capped as the evaluation caps it) of the first ``--images`` images of the synthetic
+test split, overall and within the regions of ``selfsup_geo.eval.regions`` (low-texture / textured, tilted /
+fronto-parallel, near / far). Positive: too far. ``--csv`` writes one row per checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import torch
+
+from selfsup_geo.checkpoint import load_module
+from selfsup_geo.data import SyntheticDataModule
+from selfsup_geo.eval.regions import region_masks
+
+REGIONS = ("all", "low_texture", "textured", "low_texture_tilted", "tilted", "fronto", "near", "far")
+
+
+def checkpoint_of(path: Path) -> Path:
+    return path / "checkpoints" / "last.ckpt" if path.is_dir() else path
+
+
+def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str, torch.Tensor]:
+    """Per region, the log(D / D_gt) of every valid pixel of the first ``images`` test images."""
+    module.eval()
+    found: dict[str, list[torch.Tensor]] = {k: [] for k in REGIONS}
+    seen = 0
+    with torch.no_grad():
+        for batch in datamodule.test_dataloader():
+            if seen >= images:
+                break
+            pred = module._full_resolution(batch["image"], module.predict_geometry(batch))
+            depth = pred["depth"].float().clamp(module.min_depth, module.max_depth)
+            gt = batch["depth_gt"].float()
+            valid = (gt > module.min_depth) & (gt < module.max_depth)
+            masks = {"all": valid, **region_masks(batch["image"], batch["normals_gt"], valid, depth_gt=gt)}
+            ratio = torch.log(depth / gt.clamp_min(1e-6))
+            for k in REGIONS:
+                found[k].append(ratio[masks[k]])
+            seen += batch["image"].shape[0]
+    return {k: torch.cat(v) for k, v in found.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="checkpoints or run directories")
+    parser.add_argument("--size", default="64x208", help="HxW of the test images (the runs' training size)")
+    parser.add_argument("--images", type=int, default=48)
+    parser.add_argument("--num-test", type=int, default=200, help="size of the test split the images come from")
+    parser.add_argument("--csv", type=Path)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    height, width = (int(x) for x in args.size.split("x"))
+    datamodule = SyntheticDataModule(height=height, width=width, batch_size=8, num_workers=0,
+                                     num_test=args.num_test, cache_dir=None)
+    datamodule.setup("test")
+    rows = []
+    print(f"median log(D / D_gt) over the first {args.images} test images at {height}x{width} (positive: too far)")
+    print("run".ljust(60) + "".join(f"{k:>19}" for k in REGIONS))
+    for run in args.runs:
+        module, _ = load_module(checkpoint_of(run))
+        ratios = log_ratios(module, datamodule, args.images)
+        row = {"run": str(run), **{k: float(v.median()) if v.numel() else float("nan") for k, v in ratios.items()}}
+        rows.append(row)
+        print(str(run)[-60:].ljust(60) + "".join(f"{row[k]:+19.4f}" for k in REGIONS))
+    if args.csv:
+        with args.csv.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=["run", *REGIONS])
+            writer.writeheader()
+            writer.writerows(rows)
+
+
+if __name__ == "__main__":
+    main()
