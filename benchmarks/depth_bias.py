@@ -8,7 +8,10 @@ where the photometric term is weak; docs/losses.md, "A prior that cannot push th
 checkpoint (or run directory: its ``checkpoints/last.ckpt``) this prints the median of ``log(D / D_gt)`` over the
 valid pixels (metric depth, capped as the evaluation caps it) of the first ``--images`` images of the synthetic
 test split, overall and within the regions of ``selfsup_geo.eval.regions`` (low-texture / textured, tilted /
-fronto-parallel, near / far). Positive: too far. ``--csv`` writes one row per checkpoint.
+fronto-parallel, near / far). Positive: too far. Beside it, abs_rel as evaluated (metric) and after scaling each
+image's depth by ``median(D_gt) / median(D)`` (the monocular protocol's median scaling): abs_rel is asymmetric
+(``|e^r - 1|`` for a log ratio ``r``: too far costs more than too near by as much), so a change of the overall bias
+alone moves it; the median-scaled figure is what is left without the bias. ``--csv`` writes one row per checkpoint.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from selfsup_geo.data import SyntheticDataModule
 from selfsup_geo.eval.regions import region_masks
 
 REGIONS = ("all", "low_texture", "textured", "low_texture_tilted", "tilted", "fronto", "near", "far")
+ABS_REL = ("abs_rel", "abs_rel_median_scaled")
 
 
 def checkpoint_of(path: Path) -> Path:
@@ -31,9 +35,10 @@ def checkpoint_of(path: Path) -> Path:
 
 
 def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str, torch.Tensor]:
-    """Per region, the log(D / D_gt) of every valid pixel of the first ``images`` test images."""
+    """Per region, the log(D / D_gt) of every valid pixel of the first ``images`` test images; and per image its
+    abs_rel, metric and median-scaled (keys of :data:`ABS_REL`)."""
     module.eval()
-    found: dict[str, list[torch.Tensor]] = {k: [] for k in REGIONS}
+    found: dict[str, list[torch.Tensor]] = {k: [] for k in (*REGIONS, *ABS_REL)}
     seen = 0
     with torch.no_grad():
         for batch in datamodule.test_dataloader():
@@ -47,6 +52,11 @@ def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str
             ratio = torch.log(depth / gt.clamp_min(1e-6))
             for k in REGIONS:
                 found[k].append(ratio[masks[k]])
+            for b in range(gt.shape[0]):
+                d, g = depth[b][valid[b]], gt[b][valid[b]]
+                scaled = (d * (g.median() / d.median())).clamp(module.min_depth, module.max_depth)
+                found["abs_rel"].append(((d - g).abs() / g).mean().view(1))
+                found["abs_rel_median_scaled"].append(((scaled - g).abs() / g).mean().view(1))
             seen += batch["image"].shape[0]
     return {k: torch.cat(v) for k, v in found.items()}
 
@@ -66,16 +76,18 @@ def main() -> None:
     datamodule.setup("test")
     rows = []
     print(f"median log(D / D_gt) over the first {args.images} test images at {height}x{width} (positive: too far)")
-    print("run".ljust(60) + "".join(f"{k:>19}" for k in REGIONS))
+    print("run".ljust(60) + "".join(f"{k:>19}" for k in (*REGIONS, *ABS_REL)))
     for run in args.runs:
         module, _ = load_module(checkpoint_of(run))
         ratios = log_ratios(module, datamodule, args.images)
-        row = {"run": str(run), **{k: float(v.median()) if v.numel() else float("nan") for k, v in ratios.items()}}
+        row = {"run": str(run), **{k: float(ratios[k].median()) if ratios[k].numel() else float("nan") for k in REGIONS},
+               **{k: float(ratios[k].mean()) for k in ABS_REL}}
         rows.append(row)
-        print(str(run)[-60:].ljust(60) + "".join(f"{row[k]:+19.4f}" for k in REGIONS))
+        print(str(run)[-60:].ljust(60) + "".join(f"{row[k]:+19.4f}" for k in REGIONS)
+              + "".join(f"{row[k]:19.4f}" for k in ABS_REL))
     if args.csv:
         with args.csv.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=["run", *REGIONS])
+            writer = csv.DictWriter(f, fieldnames=["run", *REGIONS, *ABS_REL])
             writer.writeheader()
             writer.writerows(rows)
 

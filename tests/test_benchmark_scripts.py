@@ -108,7 +108,7 @@ def test_depth_bias_writes_a_row_per_checkpoint(tiny_checkpoint, tmp_path, monke
     runpy.run_path(str(REPO / "benchmarks" / "depth_bias.py"), run_name="__main__")
     assert "positive: too far" in capsys.readouterr().out
     header, row = out.read_text().splitlines()
-    assert header == "run,all,low_texture,textured,low_texture_tilted,tilted,fronto,near,far"
+    assert header == "run,all,low_texture,textured,low_texture_tilted,tilted,fronto,near,far,abs_rel,abs_rel_median_scaled"
     assert all(abs(float(v)) < 5 for v in row.split(",")[1:2])  # a finite log ratio overall
 
 
