@@ -25,6 +25,6 @@ pin_memory: null        # null: pin when CUDA is available
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}
 # How an entry is stored: raw (the arrays' bytes: 2.35 MB per sample at 128x416, 4.7 GB per 2000 training samples;
-# nothing to decode, a training batch's data at 1.7% of the step's CPU) or compressed (PNG images, zlib floats: 0.67 MB,
-# 1.3 GB per 2000; 2.8% of the step). Each codec has its own entries, so switching re-renders once.
+# nothing to decode, a training batch's data at 2.4% of the step's CPU) or compressed (PNG images, zlib floats: 0.67 MB,
+# 1.3 GB per 2000; 3.6% of the step). Each codec has its own entries, so switching re-renders once.
 cache_codec: raw

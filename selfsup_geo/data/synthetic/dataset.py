@@ -69,7 +69,7 @@ class SyntheticStreetDataset(Dataset):
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
         cache_codec: how the cache stores a sample: "raw" (the bytes as they are, 2.35 MB at 128x416, read without
-            decoding) or "compressed" (PNG and zlib, 0.67 MB, 2.4x the CPU per read; ``cache.py``). Each codec has
+            decoding) or "compressed" (PNG and zlib, 0.67 MB, about twice the CPU per read; ``cache.py``). Each codec has
             its own entries.
 
     Images are quantised to 8 bits (k / 255) after the sensor effects and before augmentation, as a camera's are.
