@@ -24,6 +24,7 @@ import torch
 
 from selfsup_geo.checkpoint import load_module
 from selfsup_geo.data import SyntheticDataModule
+from selfsup_geo.eval.depth_protocol import DepthEvaluator
 from selfsup_geo.eval.regions import region_masks
 
 REGIONS = ("all", "low_texture", "textured", "low_texture_tilted", "tilted", "fronto", "near", "far")
@@ -39,6 +40,9 @@ def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str
     abs_rel, metric and median-scaled (keys of :data:`ABS_REL`)."""
     module.eval()
     found: dict[str, list[torch.Tensor]] = {k: [] for k in (*REGIONS, *ABS_REL)}
+    # the evaluation's own protocol (no crop), metric and with per-image median scaling
+    evaluators = {key: DepthEvaluator(module.min_depth, module.max_depth, crop=None, median_scaling=scaled)
+                  for key, scaled in zip(ABS_REL, (False, True))}
     seen = 0
     with torch.no_grad():
         for batch in datamodule.test_dataloader():
@@ -53,10 +57,10 @@ def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str
             for k in REGIONS:
                 found[k].append(ratio[masks[k]])
             for b in range(gt.shape[0]):
-                d, g = depth[b][valid[b]], gt[b][valid[b]]
-                scaled = (d * (g.median() / d.median())).clamp(module.min_depth, module.max_depth)
-                found["abs_rel"].append(((d - g).abs() / g).mean().view(1))
-                found["abs_rel_median_scaled"].append(((scaled - g).abs() / g).mean().view(1))
+                for key, evaluator in evaluators.items():
+                    metrics = evaluator.add(gt[b, 0], depth[b, 0])
+                    if metrics is not None:
+                        found[key].append(torch.tensor([metrics["abs_rel"]]))
             seen += batch["image"].shape[0]
     return {k: torch.cat(v) for k, v in found.items()}
 

@@ -4,7 +4,8 @@ See docs/data.md. ``python -m selfsup_geo.data.synthetic --preview out.png`` wri
 """
 
 from .camera import BASELINE, CAMERA_HEIGHT, kitti_intrinsics
-from .dataset import SPLITS, SyntheticDataModule, SyntheticStreetDataset
+from .datamodule import SyntheticDataModule
+from .dataset import SPLITS, SyntheticStreetDataset
 from .render import Rendering
 from .world import RayHits, SyntheticWorld
 

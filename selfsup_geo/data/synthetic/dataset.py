@@ -1,4 +1,5 @@
-"""``SyntheticStreetDataset`` (torch Dataset) and ``SyntheticDataModule`` (LightningDataModule).
+"""``SyntheticStreetDataset``: the synthetic world's samples as a torch Dataset (its LightningDataModule is in
+``datamodule.py``).
 
 Every sample is a pure function of (seed, split, index): scenes are keyed by (seed, split code, scene number), so
 splits never share a scene, and all randomness (scene, sensor noise, augmentation) comes from
@@ -22,7 +23,6 @@ import torch
 from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
-from ..loading import SplitDataModule
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
 from .traffic import check_moving_cars, scene_flow
@@ -258,50 +258,3 @@ def _float32(a: np.ndarray) -> np.ndarray:
 
 def _tensor(a: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(a, np.float32))
-
-
-class SyntheticDataModule(SplitDataModule):
-    """Train / val / test splits of the synthetic street world (the default ``data`` of training).
-
-    The training split is shuffled with a generator seeded by ``seed`` and augmented if ``augment``; validation and
-    test are neither. Other arguments are those of ``SyntheticStreetDataset``. ``num_workers`` > 0 uses persistent
-    workers; ``pin_memory`` defaults to whether CUDA is available. ``cache_dir`` (None here: no files written)
-    is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on.
-    """
-
-    def __init__(
-        self,
-        height: int = 128,
-        width: int = 416,
-        batch_size: int = 4,
-        num_workers: int = 2,
-        num_train: int = 2000,
-        num_val: int = 64,
-        num_test: int = 200,
-        seed: int = 0,
-        augment: bool = True,
-        sensor_effects: bool = True,
-        noise_std: float = 0.01,
-        exposure_jitter: float = 0.05,
-        frames_per_scene: int = 1,
-        num_prev_frames: int = 1,
-        pin_memory: bool | None = None,
-        cache_dir: str | os.PathLike | None = None,
-        moving_cars: float = 0.0,
-        cache_codec: str = "raw",
-    ) -> None:
-        super().__init__()
-        self.save_hyperparameters()
-        for name, n in (("num_train", num_train), ("num_val", num_val), ("num_test", num_test)):
-            _positive_int(name, n)
-        self._init_loading(batch_size, num_workers, seed, pin_memory)
-        common = {
-            "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
-            "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
-            "exposure_jitter": exposure_jitter, "cache_dir": cache_dir, "moving_cars": moving_cars,
-            "cache_codec": cache_codec,
-        }  # fmt: skip
-        # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
-        self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, **common)
-        self.val_set = SyntheticStreetDataset("val", num_val, **common)
-        self.test_set = SyntheticStreetDataset("test", num_test, **common)
