@@ -1,8 +1,9 @@
 """Data check of ``gpu_bench.py``: does the training DataLoader keep up with the training step?
 
 The loader is the one training uses, ``SyntheticDataModule(...).train_dataloader()`` (shuffled, augmented,
-``num_workers`` persistent workers, ``pin_memory`` on CUDA), with its render cache in a fresh temporary directory,
-and every batch copied to the device with ``non_blocking=True`` as Lightning does. Two passes, each timed alone
+``num_workers`` persistent workers, ``pin_memory`` on CUDA, 8-bit images as ``conf/data/synthetic.yaml`` delivers them),
+with its render cache in a fresh temporary directory, and every batch copied to the device with ``non_blocking=True``
+and finished there (``finish_images``: bytes to augmented float images) as the LightningModule does. Two passes, each timed alone
 (no training step runs meanwhile):
 
   1. render: the cache is empty, so each sample is rendered, encoded and written (the first epoch of a run);
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from selfsup_geo.data import SyntheticDataModule
+from selfsup_geo.data import SyntheticDataModule, finish_images
 
 
 def _timed_pass(loader, device: torch.device, seconds: float, max_batches: int | None) -> dict:
@@ -32,7 +33,7 @@ def _timed_pass(loader, device: torch.device, seconds: float, max_batches: int |
     first = None
     batches = samples = 0
     for batch in loader:
-        moved = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        moved = finish_images({k: v.to(device, non_blocking=True) for k, v in batch.items()})
         B = moved["image"].shape[0]
         batches += 1
         if first is None:
@@ -58,7 +59,7 @@ def _entries(root: Path) -> int:
 
 
 def data_check(height: int, width: int, batch: int, workers: int, device: torch.device, seconds: float,
-               max_samples: int, cache_root: str | None = None) -> dict:
+               max_samples: int, cache_root: str | None = None, transfer_8bit: bool = True) -> dict:
     """Time the training loader's two passes (module docstring) at (height, width), ``batch`` samples a batch.
 
     Args:
@@ -66,6 +67,7 @@ def data_check(height: int, width: int, batch: int, workers: int, device: torch.
         max_samples: size of the training split (bounds pass 1 if rendering is fast);
         cache_root: where the fresh temporary cache directory is made (None: the system's temporary directory);
             it is deleted afterwards.
+        transfer_8bit: images from the workers as bytes, finished on the device (training's default), or floats.
 
     Returns ``{"render": pass 1, "cache": pass 2, "cache_misses", "entry_mb", "workers", ...}``; each pass as
     ``_timed_pass`` (batches, samples_timed, seconds, startup_s, samples_per_s).
@@ -76,7 +78,8 @@ def data_check(height: int, width: int, batch: int, workers: int, device: torch.
     try:
         dm = SyntheticDataModule(height=height, width=width, batch_size=batch, num_workers=workers,
                                  num_train=max(max_samples, 2 * batch), num_val=1, num_test=1,
-                                 pin_memory=device.type == "cuda", cache_dir=str(root))  # fmt: skip
+                                 pin_memory=device.type == "cuda", cache_dir=str(root),
+                                 transfer_8bit=transfer_8bit)  # fmt: skip
         loader = dm.train_dataloader()
         render = _timed_pass(loader, device, seconds, None)
         del loader  # shuts its persistent workers down
@@ -88,7 +91,7 @@ def data_check(height: int, width: int, batch: int, workers: int, device: torch.
         gc.collect()
         entries = _entries(root)
         size = sum(p.stat().st_size for p in root.rglob("*.zip"))
-        return {"workers": workers, "batch": batch, "pin_memory": dm.pin_memory, "cache_root": str(root.parent),
+        return {"workers": workers, "batch": batch, "transfer_8bit": transfer_8bit, "pin_memory": dm.pin_memory, "cache_root": str(root.parent),
                 "render": render, "cache": cache, "cache_misses": entries - written,
                 "entry_mb": size / max(entries, 1) / 1e6}  # fmt: skip
     finally:

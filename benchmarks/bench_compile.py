@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_step import detached
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 from selfsup_geo.geometry.memo import shared_geometry
 
 
@@ -60,7 +61,7 @@ def main() -> None:
     datamodule.setup("fit")
     eager_loss, compiled_loss = instantiate(cfg.loss), instantiate(cfg.loss, compile=True)
     model = instantiate(cfg.model, loss=eager_loss)
-    batch = next(iter(datamodule.train_dataloader()))
+    batch = finish_images(next(iter(datamodule.train_dataloader())))
     with torch.no_grad():
         predictions = model.predict_geometry(batch)
     levels = [tuple(x.shape[-2:]) for x in predictions["inv_depth"]]

@@ -35,6 +35,7 @@ from bench_step import detached
 from reference_loss import _mean_cross_product_normals
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 from selfsup_geo.geometry import backproject, normals_from_depth
 from selfsup_geo.geometry.memo import shared_geometry
 from selfsup_geo.geometry.normals import neighbour_differences
@@ -131,7 +132,7 @@ def main() -> None:
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
-    real_batch = next(iter(datamodule.train_dataloader()))
+    real_batch = finish_images(next(iter(datamodule.train_dataloader())))
     with torch.no_grad():
         predictions = model.predict_geometry(real_batch)
 

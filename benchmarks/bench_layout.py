@@ -20,6 +20,7 @@ import torch
 from hydra.utils import instantiate
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 
 
 def bench_size(height: int, width: int, steps: int, overrides: list[str]) -> dict[str, float]:
@@ -27,7 +28,7 @@ def bench_size(height: int, width: int, steps: int, overrides: list[str]) -> dic
                    "data.num_workers=0", "data.cache_dir=null", *overrides])
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
-    batch = next(iter(datamodule.train_dataloader()))
+    batch = finish_images(next(iter(datamodule.train_dataloader())))
     models = {}
     for channels_last in (False, True):
         torch.manual_seed(0)

@@ -45,6 +45,11 @@ cfg = compose(["paths.output_dir=/tmp/bench_loss_speedup", "loss=full", f"data.h
 dm = instantiate(cfg.data)
 dm.setup("fit")
 batch = torch.utils.data.default_collate([dm.train_set[i] for i in range(4)])
+try:  # trees from before 8-bit transfer deliver float images already
+    from selfsup_geo.data import finish_images
+    batch = finish_images(batch)
+except ImportError:
+    pass
 torch.manual_seed(0)
 model = instantiate(cfg.model, loss=instantiate(cfg.loss))
 with torch.no_grad():

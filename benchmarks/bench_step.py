@@ -29,6 +29,7 @@ import torch
 from hydra.utils import instantiate
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 
 
 def nets_only_loss(predictions) -> torch.Tensor:
@@ -53,7 +54,7 @@ def bench_size(height: int, width: int, steps: int, warmup: int, overrides: list
     loader, batches, data_times = iter(datamodule.train_dataloader()), [], []
     for _ in range(warmup + steps):
         t0 = time.perf_counter()
-        batches.append(next(loader))
+        batches.append(finish_images(next(loader)))  # as the module does after the transfer
         data_times.append(time.perf_counter() - t0)
     del loader  # stops the workers: nothing else runs while the compute is timed
     phases: dict[str, list[float]] = {"forward": [], "loss": [], "backward": [], "nets_only": [], "loss_alone": []}

@@ -16,6 +16,7 @@ import torch
 from hydra.utils import instantiate
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 
 
 def main(steps: int, overrides: list[str]) -> None:
@@ -39,7 +40,7 @@ def main(steps: int, overrides: list[str]) -> None:
     print("untrained", evaluate(), flush=True)
     batches, start = iter(datamodule.train_dataloader()), time.time()
     for i in range(steps):
-        batch = next(batches)
+        batch = finish_images(next(batches))
         out = model.compute_loss(batch, model.predict_geometry(batch))
         optimizer.zero_grad()
         out.total.backward()

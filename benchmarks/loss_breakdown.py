@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_step import detached
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 from selfsup_geo.lightning.pyramid import _batch_at
 
 
@@ -59,7 +60,7 @@ def main() -> None:
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
-    batch = next(iter(datamodule.train_dataloader()))
+    batch = finish_images(next(iter(datamodule.train_dataloader())))
     with torch.no_grad():
         predictions = model.predict_geometry(batch)
     whole = model.loss

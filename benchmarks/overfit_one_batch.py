@@ -19,6 +19,7 @@ import torch
 from hydra.utils import instantiate
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 
 TINY = ["paths.output_dir=/tmp/overfit_one_batch", "data.height=64", "data.width=192", "data.batch_size=2",
         "data.num_train=8", "data.num_val=2", "data.num_test=2", "data.num_workers=0", "data.cache_dir=null"]
@@ -35,7 +36,7 @@ def main() -> None:
     torch.manual_seed(0)
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
-    batch = next(iter(datamodule.train_dataloader()))
+    batch = finish_images(next(iter(datamodule.train_dataloader())))
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
 
     def evaluate() -> tuple[float, float]:

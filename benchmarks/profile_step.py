@@ -16,6 +16,7 @@ import torch
 from hydra.utils import instantiate
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 
 
 def main() -> None:
@@ -29,7 +30,7 @@ def main() -> None:
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
-    batch = next(iter(datamodule.train_dataloader()))
+    batch = finish_images(next(iter(datamodule.train_dataloader())))
 
     def step(trivial: bool) -> None:
         predictions = model.predict_geometry(batch)

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from selfsup_geo.config import compose
+from selfsup_geo.data import finish_images
 from selfsup_geo.train import train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -87,7 +88,7 @@ def test_overfitting_one_batch_drives_photometric_loss_and_depth_error_down(tiny
 
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
-    batch = next(iter(datamodule.train_dataloader()))
+    batch = finish_images(next(iter(datamodule.train_dataloader())))
     model = instantiate(cfg.model, loss=instantiate(cfg.loss))
 
     def evaluate():

@@ -1,5 +1,6 @@
 """Datasets: the embedded synthetic street world (default) and, alongside it, real-data modules (KITTI)."""
 
+from .images import COLOUR_MATRIX, COLOUR_OFFSET, finish_images
 from .kitti import (
     KittiCalibration,
     KittiDataModule,
@@ -28,6 +29,8 @@ from .synthetic import (
 )
 
 __all__ = [
+    "COLOUR_MATRIX",
+    "COLOUR_OFFSET",
     "KittiCalibration",
     "KittiDataModule",
     "KittiFormatError",
@@ -39,6 +42,7 @@ __all__ = [
     "SyntheticDataModule",
     "SyntheticStreetDataset",
     "SyntheticWorld",
+    "finish_images",
     "generate_depth_map",
     "kitti_intrinsics",
     "load_raw_calibration",

@@ -9,6 +9,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from .images import finish_images
+
 
 class SplitDataModule(L.LightningDataModule):
     """Base of the datamodules: subclasses set ``train_set``, ``val_set`` and ``test_set`` and call
@@ -42,6 +44,11 @@ class SplitDataModule(L.LightningDataModule):
             drop_last=shuffle and len(dataset) >= self.batch_size,
             collate_fn=self.collate_fn,
         )
+
+    def on_after_batch_transfer(self, batch, dataloader_idx: int):
+        """Images delivered as bytes (``transfer_8bit``) become the float images of the batch contract here, on the
+        device, after Lightning's copy (:func:`~selfsup_geo.data.finish_images`; other batches pass unchanged)."""
+        return finish_images(batch) if isinstance(batch, dict) else batch
 
     def train_dataloader(self) -> DataLoader:
         return self._loader(self.train_set, shuffle=True)

@@ -16,6 +16,7 @@ import lightning as L
 import torch
 from torch import nn
 
+from ..data.images import finish_images
 from ..eval import compute_depth_metrics, compute_normal_metrics
 from ..eval.regions import region_metrics
 from ..geometry import inv_depth_to_depth, normals_from_depth
@@ -187,6 +188,7 @@ class SelfSupGeoModule(L.LightningModule):
         A batch key ``skipped`` (samples dropped for a bad file, KITTI's ``on_bad_file="skip"``) is added up and
         logged as ``train/skipped_samples``, the count since the run (or resume) started, summed over ranks.
         """
+        batch = finish_images(batch)  # 8-bit images not finished by a datamodule (a bare DataLoader passed to fit)
         out = self.compute_loss(batch, self.predict_geometry(batch))
         self.last_train_output = CompositeOutput(
             out.total.detach(), {k: v.detach() for k, v in out.weighted.items()},

@@ -18,6 +18,7 @@ import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from lightning.pytorch.utilities import rank_zero_only, rank_zero_warn
 
+from ..data.images import finish_images
 from ..geometry import normals_from_depth
 from ..visualize import colorize, colorize_depth, image_to_uint8, normals_to_rgb, save_png, titled_grid
 
@@ -91,6 +92,7 @@ class VisualizationCallback(L.Callback):
     def _log(
         self, trainer: L.Trainer, pl_module: L.LightningModule, batch: Mapping[str, torch.Tensor], stage: str
     ) -> None:
+        batch = finish_images(batch)  # a no-op unless the batch came through a bare DataLoader with 8-bit images
         n = min(self.num_images, batch["image"].shape[0])
         small = {
             k: v[:n] if torch.is_tensor(v) and v.ndim > 0 and v.shape[0] == batch["image"].shape[0] else v

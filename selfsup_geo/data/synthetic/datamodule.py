@@ -14,7 +14,10 @@ class SyntheticDataModule(SplitDataModule):
     The training split is shuffled with a generator seeded by ``seed`` and augmented if ``augment``; validation and
     test are neither. Other arguments are those of ``SyntheticStreetDataset``. ``num_workers`` > 0 uses persistent
     workers; ``pin_memory`` defaults to whether CUDA is available. ``cache_dir`` (None here: no files written)
-    is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on.
+    is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on. ``transfer_8bit`` (False
+    here, on in that config) delivers the training split's images as bytes with their colour map, finished into
+    float images on the device by the LightningModule (``selfsup_geo.data.finish_images``, ``data/images.py``);
+    validation and test always come as floats.
     """
 
     def __init__(
@@ -37,6 +40,7 @@ class SyntheticDataModule(SplitDataModule):
         cache_dir: str | os.PathLike | None = None,
         moving_cars: float = 0.0,
         cache_codec: str = "raw",
+        transfer_8bit: bool = False,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -50,6 +54,7 @@ class SyntheticDataModule(SplitDataModule):
             "cache_codec": cache_codec,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
-        self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, **common)
+        self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, deliver_8bit=transfer_8bit,
+                                                **common)
         self.val_set = SyntheticStreetDataset("val", num_val, **common)
         self.test_set = SyntheticStreetDataset("test", num_test, **common)

@@ -23,6 +23,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
+from ..images import COLOUR_MATRIX, COLOUR_OFFSET
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
 from .traffic import check_moving_cars, scene_flow
@@ -71,6 +72,9 @@ class SyntheticStreetDataset(Dataset):
         cache_codec: how the cache stores a sample: "raw" (the bytes as they are, 2.35 MB at 128x416, read without
             decoding) or "compressed" (PNG and zlib, 0.67 MB, about twice the CPU per read; ``cache.py``). Each codec has
             its own entries.
+        deliver_8bit: images as the camera's bytes, (3,H,W) uint8, and the augmentation (if any) as the keys
+            ``colour_matrix`` (3,3) and ``colour_offset`` (3,) instead of applied; ``selfsup_geo.data.finish_images``
+            turns them into the float images below, on the device (``data/images.py``). False (default): floats.
 
     Images are quantised to 8 bits (k / 255) after the sensor effects and before augmentation, as a camera's are.
 
@@ -101,6 +105,7 @@ class SyntheticStreetDataset(Dataset):
         cache_dir: str | os.PathLike | None = None,
         moving_cars: float = 0.0,
         cache_codec: str = "raw",
+        deliver_8bit: bool = False,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -113,6 +118,7 @@ class SyntheticStreetDataset(Dataset):
         self.frames_per_scene = _positive_int("frames_per_scene", frames_per_scene)
         self.num_prev_frames = _positive_int("num_prev_frames", num_prev_frames)
         self.augment, self.sensor_effects = bool(augment), bool(sensor_effects)
+        self.deliver_8bit = bool(deliver_8bit)
         self.noise_std = _non_negative("noise_std", noise_std)
         self.exposure_jitter = _non_negative("exposure_jitter", exposure_jitter)
         if self.exposure_jitter >= 1:
@@ -155,18 +161,26 @@ class SyntheticStreetDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         index = self._check(index)
         arrays = self.render(index) if self.cache is None else self.cache.get(index, self.render)
-        colour_map = self._augmentation(index) if self.augment else None
+        colour = self.colour_map(index) if self.augment else None
         sample: dict[str, torch.Tensor] = {"K": _tensor(self.K), "T_stereo": _tensor(self.T_stereo)}
         for name, array in arrays.items():
             if name == "moving_id":  # (H,W) uint8: 0 static, k the k-th moving car
                 sample["moving_mask"] = torch.from_numpy(array[None] > 0)
                 sample[name] = torch.from_numpy(array[None].astype(np.int64))
+            elif array.dtype == np.uint8 and self.deliver_8bit:  # (H,W,3) -> (3,H,W) view; collation copies it
+                sample[name] = torch.from_numpy(array).permute(2, 0, 1)
             elif array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], augmented
                 image = array.transpose(2, 0, 1).astype(np.float32, order="C")
                 image /= np.float32(255)  # k / 255, correctly rounded
-                sample[name] = _tensor(image if colour_map is None else colour_map(image))
+                if colour is not None:
+                    A, b = colour
+                    image = (A @ image.reshape(3, -1) + b[:, None]).reshape(image.shape)
+                    np.clip(image, 0.0, 1.0, out=image)
+                sample[name] = _tensor(image)
             else:
                 sample[name] = _tensor(array)
+        if colour is not None and self.deliver_8bit:
+            sample[COLOUR_MATRIX], sample[COLOUR_OFFSET] = (torch.from_numpy(c) for c in colour)
         return sample
 
     def render(self, index: int) -> dict[str, np.ndarray]:
@@ -221,25 +235,21 @@ class SyntheticStreetDataset(Dataset):
         noise = rng.standard_normal(image.shape, dtype=np.float32) * np.float32(self.noise_std)
         return np.clip(image * np.float32(gain) + noise, 0.0, 1.0)
 
-    def _augmentation(self, index: int):
-        """A random pointwise colour map of (3,H,W) images; pointwise, so warps between views stay exact.
+    def colour_map(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """The photometric augmentation of sample ``index``, ``x -> clip(A x + b, 0, 1)`` per pixel of every image
+        of the sample: (A (3,3), b (3,)) float32. Pointwise, so warps between views stay exact.
 
         Colour balance and brightness (gains), contrast about a fixed 0.5 and saturation about the luma are all
-        affine in the colour, so they fold into one 3x3 matrix and an offset: x -> clip(A x + b).
+        affine in the colour, so they fold into one 3x3 matrix and an offset.
         """
-        rng = np.random.default_rng([self.seed, SPLITS[self.split], index, 3])
+        rng = np.random.default_rng([self.seed, SPLITS[self.split], self._check(index), 3])
         brightness, contrast, saturation = rng.uniform(0.8, 1.2, 3)
         gains = rng.uniform(0.95, 1.05, 3) * brightness
         # towards_grey @ x = grey + saturation (x - grey), grey = luma . x
         towards_grey = saturation * np.eye(3) + (1.0 - saturation) * _LUMA[None, :]
         A = (towards_grey @ np.diag(gains) * contrast).astype(np.float32)
         b = (towards_grey @ np.full(3, 0.5 - 0.5 * contrast)).astype(np.float32)
-
-        def colour_map(image: np.ndarray) -> np.ndarray:
-            out = (A @ image.reshape(3, -1) + b[:, None]).reshape(image.shape)
-            return np.clip(out, 0.0, 1.0, out=out)
-
-        return colour_map
+        return A, b
 
 
 def _suffix(j: int) -> str:
