@@ -12,7 +12,10 @@ and sensor effects on), both codecs, against fresh rendering in the same run: sa
 the cache (render + encode + write), reading it back from the page cache (warm) and from disk (cold: the files'
 pages are dropped first with posix_fadvise), the size of an entry, and the CPU a DataLoader worker spends per
 batch (items + collation + the copy into shared memory that hands the batch to the main process), fresh and from
-each codec's cache. Rates are per CPU-second of this process (``time.process_time``), so a busy second core does
+each codec's cache (float images, torch's collation: the state before 2026-12-18), and as training now has it:
+raw entries, 8-bit transfer (``deliver_8bit``: bytes handed over) and ``packed_collate`` (one shared-memory buffer
+per dtype), plus the main process's ``finish_images`` of the batch, counted as data. The data's CPU is the worker's
+plus the main process's receiving of the batch (mapping its shared memory). Rates are per CPU-second of this process (``time.process_time``), so a busy second core does
 not skew them; wall times are printed too. The cache lives in a temporary directory under ``--cache-root``
 (default: the system's). ``--step`` also times the training step these batches feed, in the same process (the
 default trainer config's module, ``loss=full``, torch's default threads, batches from the cache): its CPU and wall
@@ -43,6 +46,7 @@ import torch
 from torch.utils.data import default_collate
 
 from selfsup_geo.data import SyntheticStreetDataset
+from selfsup_geo.data.collate import packed_collate
 
 CODECS = ("compressed", "raw")
 
@@ -92,22 +96,25 @@ def _drop_page_cache(directory: Path) -> None:
             os.close(fd)
 
 
-def _loader_cpu(ds: SyntheticStreetDataset, n: int, batch: int) -> float:
-    """CPU seconds of one DataLoader worker (not persistent: its time is the children's once it has exited) over
-    the first ``n`` samples in batches of ``batch``."""
-    loader = torch.utils.data.DataLoader(torch.utils.data.Subset(ds, range(n)), batch_size=batch, num_workers=1)
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+def _loader_cpu(ds: SyntheticStreetDataset, n: int, batch: int, collate_fn=None) -> tuple[float, float]:
+    """CPU seconds of one DataLoader worker (not persistent: its time is the children's once it has exited) and of
+    this process receiving the batches, over the first ``n`` samples in batches of ``batch``."""
+    loader = torch.utils.data.DataLoader(torch.utils.data.Subset(ds, range(n)), batch_size=batch, num_workers=1,
+                                         collate_fn=collate_fn)  # fmt: skip
+    before, main = resource.getrusage(resource.RUSAGE_CHILDREN), time.process_time()
     for _ in loader:
         pass
+    main = time.process_time() - main
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, main
 
 
-def _loader_cpu_per_batch(ds: SyntheticStreetDataset, n: int, batch: int) -> float:
-    """CPU seconds a live DataLoader worker spends per batch: the items, collation straight into shared memory and
-    the hand-over, as in training; the worker's start-up is taken out as the difference of a pass over ``n``
-    samples and a pass over one batch."""
-    return (_loader_cpu(ds, n, batch) - _loader_cpu(ds, batch, batch)) / (n // batch - 1)
+def _loader_cpu_per_batch(ds: SyntheticStreetDataset, n: int, batch: int, collate_fn=None) -> float:
+    """CPU seconds the data costs per batch, as in training: a live DataLoader worker's (the items, collation into
+    shared memory, the hand-over) plus the main process's (receiving the batch: mapping its shared memory); the
+    start-up is taken out as the difference of a pass over ``n`` samples and a pass over one batch."""
+    (w1, m1), (w0, m0) = _loader_cpu(ds, n, batch, collate_fn), _loader_cpu(ds, batch, batch, collate_fn)
+    return (w1 + m1 - w0 - m0) / (n // batch - 1)
 
 
 def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None, step_steps: int) -> None:
@@ -130,8 +137,15 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
             ds = cached[codec]
             rows[f"{codec}: warm, again"] = _timed(lambda i, ds=ds: ds[i], n)
             sizes[codec] = np.mean([p.stat().st_size for p in ds.cache.directory.glob("*.zip")])
-        for name, ds in (("fresh", fresh), *cached.items()):
+        # 8-bit transfer (data.transfer_8bit): the raw entries above, images handed over as bytes with their colour
+        # map; the main process then finishes them (on a GPU that runs on the device), counted as data here too
+        eight_bit = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp, cache_codec="raw",
+                                           deliver_8bit=True, **options)  # fmt: skip
+        for name, ds in (("fresh", fresh), *cached.items(), ("raw 8-bit", eight_bit)):
             per_batch[name] = _loader_cpu_per_batch(ds, n, batch)
+        per_batch["raw 8-bit packed"] = _loader_cpu_per_batch(eight_bit, n, batch, packed_collate)
+        finish = _finish_cpu_per_batch(eight_bit, batches)
+        per_batch["raw 8-bit packed + finish"] = per_batch["raw 8-bit packed"] + finish[0]
         step = _step_seconds(cached["raw"], batches, step_steps) if step_steps else None
     fresh_rate = 2 * n / (rows["fresh render"][0] + rows["fresh render, again"][0])
     print(f"\n{height}x{width}, augment + sensor effects, {n} samples, one core")
@@ -142,16 +156,40 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
     for codec, size in sizes.items():
         print(f"  {codec} entry: {size / 1e6:.3f} MB per sample; the default splits (2000 + 64 + 200 samples): "
               f"{size * 2264 / 1e9:.2f} GB")
-    print(f"  DataLoader worker CPU per batch of {batch} (items, collation into shared memory, hand-over): "
+    print(f"  data CPU per batch of {batch} (worker: items, collation into shared memory, hand-over; main process: "
+          f"receiving it): "
           + ", ".join(f"{name} {1e3 * t:.1f} ms" for name, t in per_batch.items())
           + f" (fresh / raw x{per_batch['fresh'] / per_batch['raw']:.1f}, "
-          f"compressed / raw x{per_batch['compressed'] / per_batch['raw']:.1f})")
+          f"compressed / raw x{per_batch['compressed'] / per_batch['raw']:.1f}, "
+          f"raw / raw 8-bit packed + finish x{per_batch['raw'] / per_batch['raw 8-bit packed + finish']:.2f})")
+    print(f"  finishing a batch of 8-bit images in the main process (finish_images, {finish[1]} threads): "
+          f"{1e3 * finish[0]:.1f} ms CPU")
     if step is not None:
         step_cpu, step_wall, threads = step
         print(f"  training step of batch {batch} (compute, {threads} threads): {step_cpu:.3f} s CPU, "
               f"{step_wall:.3f} s wall")
         for name, t in per_batch.items():
             print(f"    data {name:10}: {t / step_cpu:6.1%} of the step's CPU, {t / step_wall:6.1%} of its wall time")
+
+
+def _finish_cpu_per_batch(ds: SyntheticStreetDataset, batches: list[list[int]]) -> tuple[float, int]:
+    """(median CPU seconds, threads) of ``finish_images`` on collated 8-bit batches of ``ds`` in this process, at
+    the thread count the training step runs with."""
+    from selfsup_geo.data import finish_images
+
+    collated = [default_collate([ds[i] for i in b]) for b in batches]
+    threads, step_threads = torch.get_num_threads(), os.cpu_count() or 1
+    torch.set_num_threads(step_threads)
+    try:
+        finish_images(collated[0])  # warm-up
+        times = []
+        for batch in collated:
+            cpu = time.process_time()
+            finish_images(batch)
+            times.append(time.process_time() - cpu)
+    finally:
+        torch.set_num_threads(threads)
+    return float(np.median(times)), step_threads
 
 
 def _step_seconds(ds: SyntheticStreetDataset, batches: list[list[int]], steps: int) -> tuple[float, float, int]:

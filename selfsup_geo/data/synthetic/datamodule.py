@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+from ..collate import packed_collate
 from ..loading import SplitDataModule
 from .dataset import SyntheticStreetDataset, _positive_int
 
@@ -17,8 +18,11 @@ class SyntheticDataModule(SplitDataModule):
     is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on. ``transfer_8bit`` (False
     here, on in that config) delivers the training split's images as bytes with their colour map, finished into
     float images on the device by the LightningModule (``selfsup_geo.data.finish_images``, ``data/images.py``);
-    validation and test always come as floats.
+    validation and test always come as floats. Batches are collated into one shared-memory buffer per dtype
+    (``data/collate.py``).
     """
+
+    collate_fn = staticmethod(packed_collate)
 
     def __init__(
         self,
