@@ -25,11 +25,12 @@ pin_memory: null        # null: pin when CUDA is available
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}
 # How an entry is stored: raw (the arrays' bytes: 2.35 MB per sample at 128x416, 4.7 GB per 2000 training samples;
-# nothing to decode, a training batch's data at 2.4% of the step's CPU) or compressed (PNG images, zlib floats: 0.67 MB,
-# 1.3 GB per 2000; 3.6% of the step). Each codec has its own entries, so switching re-renders once.
+# nothing to decode; with 8-bit transfer and packed batches a training batch's data is 1.6% of the step's CPU) or
+# compressed (PNG images, zlib floats: 0.67 MB, 1.3 GB per 2000; 4.7% of the step with float images). Each codec has
+# its own entries, so switching re-renders once.
 cache_codec: raw
-# The training split's images leave the workers as 8-bit bytes with their colour map, and the LightningModule makes
-# them float images on the device (selfsup_geo/data/images.py): a quarter of the bytes through shared memory and to
+# The training split's images leave the workers as 8-bit bytes with their colour map, and the datamodule's
+# on_after_batch_transfer makes them float images on the device (selfsup_geo/data/images.py): a quarter of the bytes through shared memory and to
 # the GPU, and the conversion off the workers. false: float images from the workers (what iterating the loader
 # yourself gives without calling selfsup_geo.data.finish_images).
 transfer_8bit: true
