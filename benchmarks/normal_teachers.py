@@ -92,7 +92,30 @@ def plane_fit_normals(points: torch.Tensor, normals_gt: torch.Tensor, valid: tor
     return out
 
 
-def teacher_errors(depth_of, datamodule, images: int, radii, pca_radii=(), min_depth=0.1, max_depth=80.0):
+def segment_plane_normals(points: torch.Tensor, image: torch.Tensor, scale: float, min_pixels: int = 20):
+    """(3, H, W): on every segment of the image (Felzenszwalb's graph segmentation, scikit-image, ``scale`` its
+    coarseness) the normal of the least-squares plane through the predicted points there; NaN on segments under
+    ``min_pixels``. The self-supervised counterpart of :func:`plane_fit_normals`: the image's edges, not the truth,
+    say where a surface ends."""
+    from skimage.segmentation import felzenszwalb
+
+    labels = felzenszwalb(image.permute(1, 2, 0).double().numpy(), scale=scale, sigma=0.5, min_size=min_pixels)
+    out = torch.full_like(points, float("nan"))
+    P_all = points.permute(1, 2, 0).double().numpy()
+    for k in range(labels.max() + 1):
+        s = labels == k
+        if s.sum() < min_pixels:
+            continue
+        P = P_all[s]
+        centred = P - P.mean(0)
+        n = np.linalg.eigh(centred.T @ centred)[1][:, 0]
+        n = -n if n @ P.mean(0) > 0 else n
+        out[:, torch.from_numpy(s)] = torch.from_numpy(n).to(out.dtype)[:, None]
+    return out
+
+
+def teacher_errors(depth_of, datamodule, images: int, radii, pca_radii=(), segment_scales=(), min_depth=0.1,
+                   max_depth=80.0):
     """{source: {region: mean angular error in degrees}}, sources ``r<radius>`` and ``normals_net``.
 
     ``depth_of(batch)`` returns ``(depth, normals_or_None)`` at the image's size."""
@@ -123,6 +146,10 @@ def teacher_errors(depth_of, datamodule, images: int, radii, pca_radii=(), min_d
             for r in pca_radii:
                 n = window_plane_normals(backproject(depth, K), r)
                 add(f"pca_r{r}", angular_error_deg(batch["normals_gt"].float(), n, dim=1), masks)
+            for scale in segment_scales:
+                n = torch.stack([segment_plane_normals(p, im, scale) for p, im in
+                                 zip(backproject(depth, K), batch["image"].float())])
+                add(f"segments_{scale:g}", angular_error_deg(batch["normals_gt"].float(), n, dim=1), masks)
             planes = torch.stack([plane_fit_normals(p, n, v[0]) for p, n, v in
                                   zip(backproject(depth, K), batch["normals_gt"].float(), valid)])
             add("plane_fit", angular_error_deg(batch["normals_gt"].float(), planes, dim=1), masks)
@@ -141,6 +168,8 @@ def main() -> None:
     parser.add_argument("--radii", type=int, nargs="+", default=[0, 1, 2, 4, 8])
     parser.add_argument("--pca-radii", type=int, nargs="*", default=[1, 2, 4],
                         help="window radii of the local plane fit (window_plane_normals)")
+    parser.add_argument("--segment-scales", type=float, nargs="*", default=[],
+                        help="plane fits over Felzenszwalb segments of the image at these scales (needs scikit-image)")
     parser.add_argument("--csv", type=Path)
     parser.add_argument("--plot", type=Path, help="PNG: error against support radius, tilted and fronto-parallel")
     args = parser.parse_args()
@@ -165,7 +194,8 @@ def main() -> None:
             def depth_of(batch, module=module):
                 pred = module._full_resolution(batch["image"], module.predict_geometry(batch))
                 return pred["depth"], pred.get("normals")
-        for source, errors in teacher_errors(depth_of, datamodule, args.images, args.radii, args.pca_radii).items():
+        for source, errors in teacher_errors(depth_of, datamodule, args.images, args.radii, args.pca_radii,
+                                                 args.segment_scales).items():
             row = {"run": run, "source": source, **errors}
             rows.append(row)
             print(run[-48:].ljust(48) + source.rjust(12) + "".join(f"{errors[k]:12.2f}" for k in REGIONS))
