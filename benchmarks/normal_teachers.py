@@ -210,7 +210,8 @@ def main() -> None:
 
 def plot(rows: list[dict], radii: list[int], path: Path) -> None:
     """Per region (tilted, fronto-parallel), each run's error against the box filter's radius (dashed: the window
-    plane fit at its radius); the plane fit over the true surfaces and NormalNet as markers at the right."""
+    plane fit at its radius); the plane fits over image segments and over the true surfaces, and NormalNet, as
+    markers at the right."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -218,7 +219,7 @@ def plot(rows: list[dict], radii: list[int], path: Path) -> None:
 
     runs = list(dict.fromkeys(r["run"] for r in rows))
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    x_plane, x_net = max(radii) + 2, max(radii) + 4
+    x_segments, x_plane, x_net = max(radii) + 2, max(radii) + 4, max(radii) + 6
     for ax, region in zip(axes, ("tilted", "fronto")):
         for k, run in enumerate(runs):
             mine = {r["source"]: r[region] for r in rows if r["run"] == run}
@@ -229,9 +230,12 @@ def plot(rows: list[dict], radii: list[int], path: Path) -> None:
             if pca:
                 ax.plot(pca, [mine[f"pca_r{r}"] for r in pca], "x--", color=colour, alpha=0.6)
             ax.plot([x_plane], [mine["plane_fit"]], "s", color=colour)
+            for source in (k for k in mine if k.startswith("segments_")):
+                ax.plot([x_segments], [mine[source]], "D", color=colour)
             if "normals_net" in mine:
                 ax.plot([x_net], [mine["normals_net"]], "*", color=colour, markersize=11)
-        ax.set_xticks([*radii, x_plane, x_net], [*map(str, radii), "plane\nfit", "Normal\nNet"])
+        ax.set_xticks([*radii, x_segments, x_plane, x_net],
+                      [*map(str, radii), "image\nsegments", "true\nsurfaces", "Normal\nNet"])
         ax.set_xlabel("radius (pixels): box filter of 1/D (solid), window plane fit (dashed)")
         ax.set_title(f"{region} surfaces")
         ax.grid(alpha=0.3)
