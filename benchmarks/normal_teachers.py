@@ -65,6 +65,14 @@ def window_plane_normals(points: torch.Tensor, radius: int) -> torch.Tensor:
     return torch.where(flip, -normals, normals).to(points.dtype)
 
 
+def _plane_normal(P: np.ndarray) -> np.ndarray:
+    """(3,) unit normal of the least-squares plane through the (N, 3) points ``P`` (their smallest principal axis),
+    facing the camera."""
+    centred = P - P.mean(0)
+    n = np.linalg.eigh(centred.T @ centred)[1][:, 0]
+    return -n if n @ P.mean(0) > 0 else n
+
+
 def true_surfaces(normals_gt: np.ndarray, mask: np.ndarray, min_pixels: int = 40) -> list[np.ndarray]:
     """(H, W) bool masks of the planar surfaces of one image: 4-connected pixels within ``mask`` whose true
     normals agree to 0.05 per component, with at least ``min_pixels`` pixels (curved objects fall apart)."""
@@ -84,11 +92,7 @@ def plane_fit_normals(points: torch.Tensor, normals_gt: torch.Tensor, valid: tor
     out = torch.full_like(points, float("nan"))
     P_all = points.permute(1, 2, 0).double().numpy()
     for s in true_surfaces(normals_gt.numpy(), valid.numpy()):
-        P = P_all[s]
-        centred = P - P.mean(0)
-        n = np.linalg.eigh(centred.T @ centred)[1][:, 0]
-        n = -n if n @ P.mean(0) > 0 else n
-        out[:, torch.from_numpy(s)] = torch.from_numpy(n).to(out.dtype)[:, None]
+        out[:, torch.from_numpy(s)] = torch.from_numpy(_plane_normal(P_all[s])).to(out.dtype)[:, None]
     return out
 
 
@@ -104,13 +108,8 @@ def segment_plane_normals(points: torch.Tensor, image: torch.Tensor, scale: floa
     P_all = points.permute(1, 2, 0).double().numpy()
     for k in range(labels.max() + 1):
         s = labels == k
-        if s.sum() < min_pixels:
-            continue
-        P = P_all[s]
-        centred = P - P.mean(0)
-        n = np.linalg.eigh(centred.T @ centred)[1][:, 0]
-        n = -n if n @ P.mean(0) > 0 else n
-        out[:, torch.from_numpy(s)] = torch.from_numpy(n).to(out.dtype)[:, None]
+        if s.sum() >= min_pixels:
+            out[:, torch.from_numpy(s)] = torch.from_numpy(_plane_normal(P_all[s])).to(out.dtype)[:, None]
     return out
 
 

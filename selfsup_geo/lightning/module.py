@@ -23,7 +23,7 @@ from ..geometry import inv_depth_to_depth, normals_from_depth
 from ..geometry.memo import shared_geometry
 from ..losses import CompositeLoss, CompositeOutput
 from .layout import nets_to_channels_last, run_channels_last
-from .pyramid import _area_resize, _batch_at, _finest, _level_size, _pyramid  # noqa: F401 - importable from here too
+from .pyramid import _area_resize, _batch_at, _finest, _level_size, _pyramid, _require  # noqa: F401 - importable here
 
 __all__ = ["SelfSupGeoModule"]
 
@@ -182,13 +182,13 @@ class SelfSupGeoModule(L.LightningModule):
     # ---- training and validation -----------------------------------------------------------------------------
 
     def training_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        """The loss of one batch. Its detached terms stay in ``self.last_train_output`` (a CompositeOutput without
-        maps) for callbacks that inspect the step: the non-finite guard names the term that went bad from it.
-
-        A batch key ``skipped`` (samples dropped for a bad file, KITTI's ``on_bad_file="skip"``) is added up and
-        logged as ``train/skipped_samples``, the count since the run (or resume) started, summed over ranks.
+        """The loss of one batch (8-bit images a datamodule has not finished, from a bare DataLoader, made float
+        first). Its detached terms stay in ``self.last_train_output`` (a CompositeOutput without maps) for callbacks
+        that inspect the step: the non-finite guard names the term that went bad from it. A batch key ``skipped``
+        (samples dropped for a bad file, KITTI's ``on_bad_file="skip"``) is added up and logged as
+        ``train/skipped_samples``, the count since the run (or resume) started, summed over ranks.
         """
-        batch = finish_images(batch)  # 8-bit images not finished by a datamodule (a bare DataLoader passed to fit)
+        batch = finish_images(batch)
         out = self.compute_loss(batch, self.predict_geometry(batch))
         self.last_train_output = CompositeOutput(
             out.total.detach(), {k: v.detach() for k, v in out.weighted.items()},
@@ -293,9 +293,3 @@ class SelfSupGeoModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         if self.run_config is not None:
             checkpoint["selfsup_geo_config"] = self.run_config
-
-
-def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
-    if key not in batch:
-        raise KeyError(f"the loss needs batch key {key!r}, which this batch lacks (it has: {', '.join(batch)})")
-    return batch[key]

@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from ..geometry import resize_intrinsics
 from ..geometry.normals import unit_vectors
 
-__all__ = ["_area_resize", "_batch_at", "_finest", "_level_size", "_pyramid"]
+__all__ = ["_area_resize", "_batch_at", "_finest", "_level_size", "_pyramid", "_require"]
 
 _IMAGE_KEYS = ("image", "image_stereo", "image_prev", "image_prev_stereo")
 
@@ -74,3 +74,10 @@ def _pyramid(pred, size, levels: int, renormalise: bool = False) -> list[torch.T
 def _level_size(size, s: int) -> tuple[int, int]:
     """Size of pyramid level s: the nets' convention, ceil(H / 2**s) x ceil(W / 2**s)."""
     return (-(-size[0] // 2**s), -(-size[1] // 2**s))
+
+
+def _require(batch: Mapping[str, torch.Tensor], key: str) -> torch.Tensor:
+    """``batch[key]``, or a KeyError that names the key and the keys the batch has."""
+    if key not in batch:
+        raise KeyError(f"the loss needs batch key {key!r}, which this batch lacks (it has: {', '.join(batch)})")
+    return batch[key]

@@ -17,7 +17,7 @@ class SyntheticDataModule(SplitDataModule):
     workers; ``pin_memory`` defaults to whether CUDA is available. ``cache_dir`` (None here: no files written)
     is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on. ``transfer_8bit`` (False
     here, on in that config) delivers the training split's images as bytes with their colour map, finished into
-    float images on the device by the LightningModule (``selfsup_geo.data.finish_images``, ``data/images.py``);
+    float images on the device by ``on_after_batch_transfer`` (``selfsup_geo.data.finish_images``, ``data/images.py``);
     validation and test always come as floats. Batches are collated into one shared-memory buffer per dtype
     (``data/collate.py``).
     """
