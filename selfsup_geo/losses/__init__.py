@@ -6,7 +6,7 @@ at it with ``_target_``), and list it in a ``conf/loss/*.yaml``. See docs/losses
 
 from . import functional
 from .base import LossTerm, TermOutput, available_terms, masked_mean, register_term
-from .bounds import DepthNormalWithTrueNormals, SupervisedDepth, SupervisedNormals
+from .bounds import DepthNormalRegionOracle, DepthNormalWithTrueNormals, SupervisedDepth, SupervisedNormals
 from .composite import CompositeLoss, CompositeOutput, LossConfigError
 from .depth_normal import DepthNormalConsistency
 from .normal_direction import NormalDirection
@@ -18,6 +18,7 @@ __all__ = [
     "CompositeLoss",
     "CompositeOutput",
     "DepthNormalConsistency",
+    "DepthNormalRegionOracle",
     "DepthNormalWithTrueNormals",
     "DepthTemporalConsistency",
     "InverseDepthCurvature",

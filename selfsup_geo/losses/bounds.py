@@ -5,6 +5,8 @@
 - ``supervised_normals``: ``mean_p (1 - <N(p), N_gt(p)>)``, the same for NormalNet.
 - ``depth_normal_gt``: L_DN with the ground-truth normals in place of NormalNet's, i.e. what a perfect NormalNet
   would give the depth through the paper's consistency term.
+- ``depth_normal_region_oracle``: L_DN with NormalNet's normals, except on the true fronto-parallel (or tilted)
+  surfaces, where the true normals stand in: what NormalNet right on just those surfaces would give the depth.
 
 Ground truth comes at the input resolution; on the coarser levels of the loss pyramid it is resampled here:
 depth by nearest neighbour (0 = unknown stays unknown), normals by area averaging and renormalising (pixels
@@ -21,7 +23,10 @@ from ..geometry._checks import check_map
 from .base import LossTerm, TermOutput, masked_mean, register_term, without_scale_gradient
 from .depth_normal import _depth_normal
 
-__all__ = ["DepthNormalWithTrueNormals", "SupervisedDepth", "SupervisedNormals", "depth_at", "normals_at"]
+__all__ = ["DepthNormalRegionOracle", "DepthNormalWithTrueNormals", "SupervisedDepth", "SupervisedNormals", "depth_at",
+           "normals_at"]
+
+ORACLE_REGIONS = ("fronto", "tilted")
 
 
 def depth_at(depth_gt: torch.Tensor, size) -> torch.Tensor:
@@ -95,3 +100,40 @@ class DepthNormalWithTrueNormals(LossTerm):
         if self.scale_invariant:
             inv_depth = without_scale_gradient(inv_depth)
         return TermOutput(*_depth_normal(inv_depth, normals, K, image, self.alpha, self.beta))
+
+
+@register_term("depth_normal_region_oracle")
+class DepthNormalRegionOracle(LossTerm):
+    """L_DN with NormalNet's normals, except on one region of the true surfaces, where the true normals are N.
+
+    ``region="fronto"``: pixels whose true normal is at most ``tilt_deg`` from the fronto-parallel (0, 0, -1)
+    (the evaluation's split, :func:`~selfsup_geo.eval.regions.tilt_from_fronto_parallel_deg`); ``"tilted"``: the
+    rest of the pixels with a true normal. The two bounds split the gap between the full model (NormalNet's
+    normals everywhere) and bound (b) (``depth_normal_gt``, true normals everywhere) by where NormalNet is wrong.
+    NormalNet gets L_DN's gradient only where its own normals are used.
+
+    Args:
+        region: ``"fronto"`` or ``"tilted"``: where the true normals replace NormalNet's.
+        tilt_deg: the split, degrees from fronto-parallel (30, as the evaluation's regions).
+        alpha, beta, scale_invariant: as L_DN's (:class:`~selfsup_geo.losses.DepthNormalConsistency`).
+    """
+
+    def __init__(self, region: str = "fronto", tilt_deg: float = 30.0, alpha: float = 1.0, beta: float = 1.0,
+                 scale_invariant: bool = False):
+        super().__init__()
+        if region not in ORACLE_REGIONS:
+            raise ValueError(f"region must be one of {ORACLE_REGIONS}, got {region!r}")
+        if not 0.0 < tilt_deg < 90.0:
+            raise ValueError(f"tilt_deg must be in (0, 90) degrees, got {tilt_deg!r}")
+        self.region, self.tilt_deg = region, float(tilt_deg)
+        self.alpha, self.beta, self.scale_invariant = float(alpha), float(beta), bool(scale_invariant)
+
+    def forward(self, *, inv_depth, normals, normals_gt, K, image) -> TermOutput:
+        check_map("normals", normals, 3)
+        true, valid = normals_at(normals_gt.to(normals.dtype), normals.shape[-2:])
+        fronto = torch.rad2deg(torch.arccos((-true[:, 2:3]).clamp(-1.0, 1.0))) <= self.tilt_deg
+        replace = valid & (fronto if self.region == "fronto" else ~fronto)
+        mixed = torch.where(replace, true, normals)
+        if self.scale_invariant:
+            inv_depth = without_scale_gradient(inv_depth)
+        return TermOutput(*_depth_normal(inv_depth, mixed, K, image, self.alpha, self.beta))
