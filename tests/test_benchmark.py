@@ -87,3 +87,34 @@ def test_labels_name_the_prior_a_config_uses():
     assert label("tuned_full_research_curvature").startswith("Stereo + Normal + Temporal + Inv.Depth.Curvature")
     assert label("searched_full_research") == "Stereo + Normal + Temporal, searched (searched_full_research)"
     assert label("my_own_loss") == "my_own_loss"
+
+
+def test_tabulate_merges_run_directories_and_per_run_csvs(tmp_path):
+    def metrics(abs_rel):
+        return {"abs_rel": abs_rel, "sq_rel": 1.0, "rmse": 5.0, "rmse_log": 0.2, "a1": 0.8, "a2": 0.9, "a3": 0.95,
+                "normals_from_depth_mean": 50.0, "normals_from_depth_median": 45.0, "normals_from_depth_a11": 0.1,
+                "normals_from_depth_a22": 0.2, "normals_from_depth_a30": 0.3}
+
+    loss_dir = tmp_path / "later" / "tuned_full_research"
+    for seed, value in ((0, 0.18), (1, 0.19)):
+        (loss_dir / f"seed_{seed}").mkdir(parents=True)
+        (loss_dir / f"seed_{seed}" / "test_metrics.json").write_text(json.dumps(metrics(value)))
+    csv_file = tmp_path / "earlier.csv"
+    csv_file.write_text("loss,seed,abs_rel,rmse\nbaseline,0,0.20,6.0\nbaseline,1,0.21,6.5\nother,0,0.5,9.0\n")
+    out = tmp_path / "merged"
+    assert main(["tabulate", "--out", str(out), "--reference", "base", "--csv", f"base={csv_file}:baseline",
+                 "--run", f"variant={loss_dir}"]) == 0
+    tables = (out / "tables.md").read_text()
+    # paired against the CSV's baseline: -0.02 in both seeds, rmse -1.0 and -1.5 m, a win in both
+    assert "| variant | -0.020 ± 0.000 | -1.250 ± 0.354 | n/a | 2/2 |" in tables
+    rows = (out / "results.csv").read_text().splitlines()
+    assert rows[0].startswith("loss,seed") and len(rows) == 5 and not any(r.startswith("other") for r in rows)
+    assert (out / "variant" / "seed_0" / "test_metrics.json").exists()  # linked, for the curves
+
+
+def test_tabulate_names_what_is_missing(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        main(["tabulate", "--out", str(tmp_path / "o"), "--run", f"x={tmp_path / 'nothing'}"])
+    assert "no seed_<k>/test_metrics.json under" in capsys.readouterr().err

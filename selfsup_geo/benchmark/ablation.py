@@ -178,7 +178,13 @@ def _header(budget: Budget, extra: list[str]) -> str:
             f"test split: {budget.num_test} synthetic images; extra overrides: {extra or 'none'}.\n\n")
 
 
-COMMANDS = {"ablation": ablation}
+def _tabulate(argv: list[str]) -> int:
+    from .tabulate import tabulate
+
+    return tabulate(argv)
+
+
+COMMANDS = {"ablation": ablation, "tabulate": _tabulate}
 
 
 def main(argv: list[str] | None = None) -> int:
