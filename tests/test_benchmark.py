@@ -111,6 +111,16 @@ def test_tabulate_merges_run_directories_and_per_run_csvs(tmp_path):
     assert rows[0].startswith("loss,seed") and len(rows) == 5 and not any(r.startswith("other") for r in rows)
     assert (out / "variant" / "seed_0" / "test_metrics.json").exists()  # linked, for the curves
 
+    # One row from two sources: seed 0 from the CSV, seed 1 from a run directory of another ablation.
+    other = tmp_path / "other" / "baseline" / "seed_1"
+    other.mkdir(parents=True)
+    (other / "test_metrics.json").write_text(json.dumps(metrics(0.25)))
+    csv_file.write_text("loss,seed,abs_rel,rmse\nbaseline,0,0.20,6.0\n")
+    assert main(["tabulate", "--out", str(out), "--csv", f"base={csv_file}:baseline", "--run", f"base={other.parent}",
+                 "--run", f"variant={loss_dir}"]) == 0
+    tables = (out / "tables.md").read_text()
+    assert "| base | 0.225 ± 0.035 |" in tables and (out / "base" / "seed_1" / "test_metrics.json").exists()
+
 
 def test_tabulate_names_what_is_missing(tmp_path, capsys):
     import pytest

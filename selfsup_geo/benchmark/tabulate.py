@@ -4,8 +4,9 @@ Ablations that ran at different times, each into its own ``--out`` (a variant tr
 one invocation each), are tabulated together here, with the same tables, paired differences, CSV and curves as one
 ablation writes. A row comes from the runs of a loss directory (``--run NAME=DIR``: ``DIR/seed_<k>/test_metrics.json``
 of every seed there) or from a committed per-run CSV (``--csv NAME=FILE:LOSS``: the rows of ``FILE`` whose ``loss`` is
-``LOSS``, e.g. ``docs/*.csv`` written by an ablation whose run directories are gone). Curves are drawn for the
-rows that have run directories (their ``learning_curves.csv``).
+``LOSS``, e.g. ``docs/*.csv`` written by an ablation whose run directories are gone). Both flags repeat, and a
+name given more than once gathers the seeds of all its sources into one row. Curves are drawn for the runs that
+have directories (their ``learning_curves.csv``).
 
     python -m selfsup_geo.benchmark tabulate --out outputs/benchmark/merged --reference baseline \\
         --csv baseline=docs/full_si_3000_2026-12-18.csv:tuned_baseline_research \\
@@ -72,18 +73,23 @@ def tabulate(argv: list[str]) -> int:
     parser.add_argument("--header", default="", help="a line above the tables (the budget, say)")
     args = parser.parse_args(argv)
     results: dict[str, dict[int, dict[str, float]]] = {}
-    run_dirs: dict[str, Path] = {}
+    sources: dict[str, list[str]] = {}
+    seed_dirs: dict[str, dict[int, Path]] = {}  # the runs with a directory, for the curves
     try:
         for spec in args.csv:
             name, value = _name_and_value(spec, "--csv")
             file, sep, loss = value.rpartition(":")
             if not sep:
                 parser.error(f"--csv takes NAME=FILE:LOSS, got {spec!r}")
-            results[name] = read_csv_runs(Path(file), loss)
+            runs = read_csv_runs(Path(file), loss)
+            results.setdefault(name, {}).update(runs)
+            sources.setdefault(name, []).append(f"{file} ({loss}), seeds {', '.join(map(str, sorted(runs)))}")
         for spec in args.run:
             name, value = _name_and_value(spec, "--run")
-            run_dirs[name] = Path(value)
-            results[name] = read_run_dir(Path(value))
+            runs = read_run_dir(Path(value))
+            results.setdefault(name, {}).update(runs)
+            seed_dirs.setdefault(name, {}).update({seed: Path(value) / f"seed_{seed}" for seed in runs})
+            sources.setdefault(name, []).append(f"{value}, seeds {', '.join(map(str, sorted(runs)))}")
     except (FileNotFoundError, ValueError, argparse.ArgumentTypeError) as err:
         parser.error(str(err))
     if not results:
@@ -93,15 +99,17 @@ def tabulate(argv: list[str]) -> int:
     if args.reference is not None and args.reference not in results:
         parser.error(f"--reference {args.reference!r} must be one of the rows {list(results)}")
     args.out.mkdir(parents=True, exist_ok=True)
-    for name, loss_dir in run_dirs.items():  # the curves are read from <out>/<name>/seed_<k>
-        link = args.out / name
-        if link.is_symlink() or not link.exists():
+    for name, dirs in seed_dirs.items():  # the curves are read from <out>/<name>/seed_<k>: links to the runs
+        row_dir = args.out / name
+        row_dir.mkdir(exist_ok=True)
+        for seed, run_dir in dirs.items():
+            link = row_dir / f"seed_{seed}"
             if link.is_symlink():
                 link.unlink()
-            link.symlink_to(os.path.relpath(loss_dir.resolve(), args.out.resolve()), target_is_directory=True)
+            if not link.exists():
+                link.symlink_to(os.path.relpath(run_dir.resolve(), row_dir.resolve()), target_is_directory=True)
     header = (args.header + "\n\n" if args.header else "") + "Rows: " + "; ".join(
-        f"{name} ({'runs in ' + str(run_dirs[name]) if name in run_dirs else 'per-run CSV'}, seeds "
-        f"{', '.join(map(str, sorted(results[name])))})" for name in results) + ".\n\n"
+        f"{name} ({'; '.join(sources[name])})" for name in results) + ".\n\n"
     print(write_results(args.out, results, header, [], args.reference))
     bad = [name for name, runs in results.items() if not runs or any(not math.isfinite(r.get("abs_rel", math.nan))
                                                                      for r in runs.values())]
