@@ -245,8 +245,11 @@ def test_compiled_loss_matches_eager(one_thread):
             torch.testing.assert_close(out.raw[name], out_e.raw[name], rtol=1e-5, atol=1e-7)
             torch.testing.assert_close(out.maps[name], out_e.maps[name], rtol=1e-4, atol=1e-4)
         for k in GRAD_KEYS:
+            # float32 rounding of fused against unfused sums: up to 1.2e-5 of the largest gradient at one border
+            # pixel of inv_depth on an AMD EPYC (2026-12-18), below 1e-5 on the Intel VMs; a pixel counted by one
+            # side and not the other (a validity flip) would differ by the size of the gradient itself.
             scale = grads_e[k].abs().max().item()
-            torch.testing.assert_close(grads[k], grads_e[k], rtol=1e-5, atol=1e-5 * scale, msg=k)
+            torch.testing.assert_close(grads[k], grads_e[k], rtol=1e-5, atol=5e-5 * scale, msg=k)
 
 
 def _eager_reference(inputs):

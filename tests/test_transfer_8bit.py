@@ -120,3 +120,16 @@ def test_training_steps_see_float_images():
             trainer.fit(model, train_dataloaders=dm.train_dataloader(), val_dataloaders=dm.val_dataloader())
     assert at_callback == [(torch.float32, False), (torch.uint8, True)]
     assert at_loss[0] == at_loss[-1] == (torch.float32, torch.float32, False)
+
+
+def test_colour_map_is_the_affine_map_per_sample_and_clipped():
+    from selfsup_geo.data import apply_colour_map
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(2, 3, 5, 7, generator=g)
+    A = torch.eye(3).repeat(2, 1, 1) + 0.3 * torch.rand(2, 3, 3, generator=g)
+    b = 0.2 * torch.rand(2, 3, generator=g) - 0.1
+    got = apply_colour_map(x, A, b)
+    want = (torch.einsum("bij,bjhw->bihw", A.double(), x.double()) + b.double()[..., None, None]).clamp(0, 1)
+    assert got.dtype == torch.float32 and torch.allclose(got.double(), want, rtol=0, atol=3e-7)
+    assert torch.equal(apply_colour_map(x[1], A[1], b[1]), got[1])  # no batch dimension: the same values

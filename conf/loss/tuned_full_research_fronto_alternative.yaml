@@ -6,7 +6,7 @@ _target_: selfsup_geo.losses.CompositeLoss
 _recursive_: false
 terms:
   photometric: {weight: 1.0, stereo: true, temporal: true, ssim_weight: 0.0, intensity_scale: 1.02, channel_reduction: sum}  # L_P in Depth-VO-Feat units
-  depth_normal: {weight: 2.0, alpha: 1.0, beta: 1.0, scale_invariant: true, fronto_parallel_alternative: true}  # L_DN
+  depth_normal: {weight: 2.0, alpha: 1.0, beta: 1.0, scale_invariant: true, plane_alternatives: [fronto_parallel]}  # L_DN
   normal_direction: {weight: 1.0, detach_target: true}                         # L_N, sign only
   normal_smoothness: {weight: 0.7}                                             # L_NS
   depth_temporal: {weight: 1.0}                                                # L_DC

@@ -1,6 +1,6 @@
 """Datasets: the embedded synthetic street world (default) and, alongside it, real-data modules (KITTI)."""
 
-from .images import COLOUR_MATRIX, COLOUR_OFFSET, finish_images
+from .images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map, finish_images
 from .kitti import (
     KittiCalibration,
     KittiDataModule,
@@ -42,6 +42,7 @@ __all__ = [
     "SyntheticDataModule",
     "SyntheticStreetDataset",
     "SyntheticWorld",
+    "apply_colour_map",
     "finish_images",
     "generate_depth_map",
     "kitti_intrinsics",

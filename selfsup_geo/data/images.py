@@ -18,7 +18,7 @@ from collections.abc import Mapping
 
 import torch
 
-__all__ = ["COLOUR_MATRIX", "COLOUR_OFFSET", "finish_images", "is_image_key"]
+__all__ = ["COLOUR_MATRIX", "COLOUR_OFFSET", "apply_colour_map", "finish_images", "is_image_key"]
 
 COLOUR_MATRIX, COLOUR_OFFSET = "colour_matrix", "colour_offset"
 
@@ -26,6 +26,23 @@ COLOUR_MATRIX, COLOUR_OFFSET = "colour_matrix", "colour_offset"
 def is_image_key(key: str) -> bool:
     """Whether batch key ``key`` names a camera image (``image``, ``image_stereo``, ``image_prev``, ...)."""
     return key == "image" or key.startswith("image_")
+
+
+def apply_colour_map(x: torch.Tensor, A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``clip(A x + b, 0, 1)`` per pixel: images (..., 3, H, W), A (..., 3, 3), b (..., 3), a new tensor.
+
+    Written as separate products and sums in a fixed order, ``((A_c0 x_0 + A_c1 x_1) + A_c2 x_2) + b_c``, each
+    rounded once: a matrix product (numpy's or torch's BLAS) may fuse and reorder them differently on different
+    CPUs, and the dataset's float path and :func:`finish_images` must agree bit for bit on any machine (an AMD EPYC
+    showed one-ulp differences between numpy's and torch's 3x3 products).
+    """
+    A, b = A.to(x), b.to(x)
+    x0, x1, x2 = x[..., 0, :, :], x[..., 1, :, :], x[..., 2, :, :]
+    rows = []
+    for c in range(3):
+        a = A[..., c, :, None, None]  # (..., 3, 1, 1)
+        rows.append((a[..., 0, :, :] * x0 + a[..., 1, :, :] * x1 + a[..., 2, :, :] * x2) + b[..., c, None, None])
+    return torch.stack(rows, -3).clamp_(0.0, 1.0)
 
 
 def finish_images(batch: Mapping[str, torch.Tensor]) -> Mapping[str, torch.Tensor]:
@@ -52,8 +69,5 @@ def finish_images(batch: Mapping[str, torch.Tensor]) -> Mapping[str, torch.Tenso
     A, b = out.pop(COLOUR_MATRIX, None), out.pop(COLOUR_OFFSET, None)
     for key in eight_bit:
         x = out[key].float().div_(255.0)
-        if A is not None:
-            shape = x.shape
-            x = torch.matmul(A.to(x), x.flatten(-2)).add_(b.to(x).unsqueeze(-1)).clamp_(0.0, 1.0).reshape(shape)
-        out[key] = x
+        out[key] = x if A is None else apply_colour_map(x, A, b)
     return out

@@ -15,7 +15,7 @@ from .base import (
     without_scale_gradient,
 )
 
-__all__ = ["DepthNormalConsistency", "depth_normal_consistency", "depth_normal_residuals", "fronto_parallel_choice"]
+__all__ = ["DepthNormalConsistency", "depth_normal_consistency", "depth_normal_residuals", "plane_prediction_errors", "PLANE_ALTERNATIVES"]
 
 
 def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor):
@@ -38,45 +38,69 @@ def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: to
     return right, below
 
 
-def fronto_parallel_choice(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor):
-    """Where the fronto-parallel plane explains the neighbour's inverse depth better than the normal's plane.
+# Fixed planes that L_DN's ``plane_alternatives`` offer beside N, as camera-frame normals (x right, y down, z
+# forward; a plane's residual does not depend on its normal's sign). The last two assume a camera held level and
+# looking along the street, as a car's is: the road, and the walls along the street.
+PLANE_ALTERNATIVES = {"fronto_parallel": (0.0, 0.0, -1.0), "ground": (0.0, -1.0, 0.0), "side": (1.0, 0.0, 0.0)}
+_EDGE_ON = 0.05  # |c_pp| floor of plane_prediction_errors: a plane within 3 degrees of edge-on predicts nothing
 
-    The plane through ``X(p)`` with normal ``N(p)`` predicts ``D_inv(q) = D_inv(p) c_pq / c_pp``; L_DN's residual
-    is that prediction's error times ``|c_pp|``, so the two hypotheses are compared by the unscaled error (for
-    ``N = (0, 0, -1)``, ``c_pq = c_pp = -1``: the error is ``|D_inv(p) - D_inv(q)|``). ``|c_pp|`` is floored at
-    0.05 (a plane seen within 3 degrees of edge-on predicts nothing). Data only: no gradient flows through it.
+
+def plane_prediction_errors(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor):
+    """How well the plane through ``X(p)`` with normal ``N(p)`` predicts the neighbours' inverse depth.
+
+    The plane predicts ``D_inv(q) = D_inv(p) c_pq / c_pp``; L_DN's residual is that prediction's error times
+    ``|c_pp|``, so plane hypotheses are compared by the unscaled error (for ``N = (0, 0, -1)``, ``c_pq = c_pp = -1``:
+    ``|D_inv(p) - D_inv(q)|``). ``|c_pp|`` is floored at 0.05. Data only: no gradient flows through it.
+
+    Args:
+        inv_depth: (B, 1, H, W); normals: (B, 3, H, W) or (1, 3, 1, 1) for one plane orientation everywhere.
 
     Returns:
-        (B, 1, H, W-1) and (B, 1, H-1, W) bool: True where the fronto-parallel hypothesis wins for the right
-        neighbour and the one below.
+        (B, 1, H, W-1) and (B, 1, H-1, W): the error for the right neighbour and for the one below.
     """
     with torch.no_grad():
         H, W = inv_depth.shape[-2:]
-        rays = pixel_rays(K.to(normals.dtype), H, W)
+        rays = pixel_rays(K.to(inv_depth.dtype), H, W)
         inv = inv_depth + INV_DEPTH_EPS
-        c_pp = (normals * rays).sum(1, keepdim=True)
-        c_pp = torch.where(c_pp < 0, c_pp.clamp(max=-0.05), c_pp.clamp(min=0.05))
-        c_right = (normals[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
-        c_below = (normals[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
-        plane_right = (inv[..., :, :-1] * c_right / c_pp[..., :, :-1] - inv[..., :, 1:]).abs()
-        plane_below = (inv[..., :-1, :] * c_below / c_pp[..., :-1, :] - inv[..., 1:, :]).abs()
-        return ((inv[..., :, :-1] - inv[..., :, 1:]).abs() < plane_right,
-                (inv[..., :-1, :] - inv[..., 1:, :]).abs() < plane_below)
+        c = (normals * rays).sum(1, keepdim=True)  # (B, 1, H, W): c_pp, and c_pq read at q
+        c_pp = torch.where(c < 0, c.clamp(max=-_EDGE_ON), c.clamp(min=_EDGE_ON))
+        n_right, n_below = ((normals, normals) if normals.shape[-2:] == (1, 1)
+                            else (normals[..., :, :-1], normals[..., :-1, :]))
+        c_right = (n_right * rays[..., :, 1:]).sum(1, keepdim=True)
+        c_below = (n_below * rays[..., 1:, :]).sum(1, keepdim=True)
+        right = (inv[..., :, :-1] * c_right / c_pp[..., :, :-1] - inv[..., :, 1:]).abs()
+        below = (inv[..., :-1, :] * c_below / c_pp[..., :-1, :] - inv[..., 1:, :]).abs()
+        return right, below
 
 
-def _depth_normal(inv_depth, normals, K, image, alpha, beta, fronto_parallel_alternative=False):
+def _check_alternatives(alternatives) -> tuple[str, ...]:
+    names = tuple(alternatives or ())
+    unknown = [n for n in names if n not in PLANE_ALTERNATIVES]
+    if unknown or len(set(names)) != len(names):
+        raise ValueError(f"plane_alternatives must be distinct names of {sorted(PLANE_ALTERNATIVES)}, "
+                         f"got {list(names)!r}")
+    return names
+
+
+def _depth_normal(inv_depth, normals, K, image, alpha, beta, plane_alternatives=()):
     check_map("inv_depth", inv_depth, 1)
     check_map("normals", normals, 3)
     check_matrix("K", K, 3, batch=inv_depth.shape[0])
     check_same_hw(inv_depth=inv_depth, normals=normals, image=image)
     right, below = depth_normal_residuals(inv_depth, normals, K)
-    if fronto_parallel_alternative:
-        # Per neighbour pair, the residual of the better of two plane hypotheses: N's, or the fronto-parallel
-        # plane's |D_inv(q) - D_inv(p)| (the baseline's prior), chosen by the inverse-depth error each predicts.
-        fronto_right, fronto_below = fronto_parallel_choice(inv_depth, normals, K)
-        inv = inv_depth + INV_DEPTH_EPS
-        right = torch.where(fronto_right, (inv[..., :, 1:] - inv[..., :, :-1]).abs(), right)
-        below = torch.where(fronto_below, (inv[..., 1:, :] - inv[..., :-1, :]).abs(), below)
+    if plane_alternatives:
+        # Per neighbour pair, the residual (in the paper's scale) of whichever plane hypothesis, N's or a fixed
+        # one, predicts the neighbour's inverse depth best; N gets a gradient only where its plane wins.
+        best_right, best_below = plane_prediction_errors(inv_depth, normals, K)
+        H, W = inv_depth.shape[-2:]
+        for name in plane_alternatives:
+            plane = inv_depth.new_tensor(PLANE_ALTERNATIVES[name]).view(1, 3, 1, 1)
+            err_right, err_below = plane_prediction_errors(inv_depth, plane, K)
+            res_right, res_below = depth_normal_residuals(inv_depth, plane.expand(inv_depth.shape[0], 3, H, W), K)
+            wins_right, wins_below = err_right < best_right, err_below < best_below
+            right, below = torch.where(wins_right, res_right, right), torch.where(wins_below, res_below, below)
+            best_right = torch.where(wins_right, err_right, best_right)
+            best_below = torch.where(wins_below, err_below, best_below)
     G = gradient_magnitude_weight(image, alpha, beta)
     right, below = G[..., :, :-1] * right, G[..., :-1, :] * below
     return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
@@ -120,26 +144,28 @@ class DepthNormalConsistency(LossTerm):
         scale_invariant: the term's value with no gradient along a uniform scaling of the inverse depth
             (:func:`~selfsup_geo.losses.base.without_scale_gradient`), so a strong weight cannot lower it by
             pushing the surfaces away; False (default) is the paper.
-        fronto_parallel_alternative: per neighbour pair, the residual of whichever plane explains the
-            neighbour's inverse depth better, N's or the fronto-parallel one (:func:`fronto_parallel_choice`;
-            there the residual is the baseline's inverse-depth smoothness and NormalNet gets no gradient).
-            NormalNet's normals are 80 degrees off on fronto-parallel surfaces at the research preset, where the
-            fronto-parallel prior is right within 30 (docs/benchmarks.md); False (default) is the paper.
+        plane_alternatives: fixed planes offered beside N's, of :data:`PLANE_ALTERNATIVES` (``fronto_parallel``,
+            ``ground``, ``side``); per neighbour pair the residual of whichever plane predicts the neighbour's
+            inverse depth best (:func:`plane_prediction_errors`) is the term, and NormalNet gets no gradient where a
+            fixed plane wins. With ``[fronto_parallel]`` the term is the baseline's smoothness wherever the
+            fronto-parallel plane explains the depth better: NormalNet is 80 degrees off on fronto-parallel
+            surfaces at the research preset, where that prior is right within 30 (docs/losses.md, "Plane
+            hypotheses"). Empty (default) is the paper.
     """
 
     def __init__(self, alpha: float = 1.0, beta: float = 1.0, normal_gradient_scale: float = 1.0,
-                 scale_invariant: bool = False, fronto_parallel_alternative: bool = False):
+                 scale_invariant: bool = False, plane_alternatives: tuple[str, ...] | list[str] = ()):
         super().__init__()
         if not normal_gradient_scale >= 0:
             raise ValueError(f"normal_gradient_scale must be >= 0, got {normal_gradient_scale}")
         self.alpha, self.beta = float(alpha), float(beta)
         self.normal_gradient_scale = float(normal_gradient_scale)
         self.scale_invariant = bool(scale_invariant)
-        self.fronto_parallel_alternative = bool(fronto_parallel_alternative)
+        self.plane_alternatives = _check_alternatives(plane_alternatives)
 
     def forward(self, *, inv_depth, normals, K, image) -> TermOutput:
         normals = scale_gradient(normals, self.normal_gradient_scale)
         if self.scale_invariant:
             inv_depth = without_scale_gradient(inv_depth)
         return TermOutput(*_depth_normal(inv_depth, normals, K, image, self.alpha, self.beta,
-                                         self.fronto_parallel_alternative))
+                                         self.plane_alternatives))

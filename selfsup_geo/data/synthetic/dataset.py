@@ -23,7 +23,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
-from ..images import COLOUR_MATRIX, COLOUR_OFFSET
+from ..images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
 from .traffic import check_moving_cars, scene_flow
@@ -172,11 +172,10 @@ class SyntheticStreetDataset(Dataset):
             elif array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], augmented
                 image = array.transpose(2, 0, 1).astype(np.float32, order="C")
                 image /= np.float32(255)  # k / 255, correctly rounded
-                if colour is not None:
-                    A, b = colour
-                    image = (A @ image.reshape(3, -1) + b[:, None]).reshape(image.shape)
-                    np.clip(image, 0.0, 1.0, out=image)
-                sample[name] = _tensor(image)
+                image = torch.from_numpy(image)
+                if colour is not None:  # the same arithmetic as finish_images, bit for bit on any CPU
+                    image = apply_colour_map(image, *(torch.from_numpy(c) for c in colour))
+                sample[name] = image
             else:
                 sample[name] = _tensor(array)
         if colour is not None and self.deliver_8bit:
