@@ -68,7 +68,7 @@ def test_alternative_sends_no_gradient_into_the_normals_where_the_fronto_paralle
     DepthNormalConsistency(plane_alternatives=["fronto_parallel"])(inv_depth=mixed, normals=normals, K=K,
                                                               image=image).loss.backward()
     right, below = _fronto_wins(mixed, n, K)
-    assert right[..., :, :40].all() and not right[..., :, 50:].any()
+    assert right[..., :, :40].all() and not right[..., :, 50:].any() and below[..., :, :40].all()
     assert normals.grad[..., 2:30, 2:40].abs().max() == 0  # inside the fronto-parallel half
 
 

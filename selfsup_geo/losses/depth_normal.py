@@ -15,7 +15,8 @@ from .base import (
     without_scale_gradient,
 )
 
-__all__ = ["DepthNormalConsistency", "depth_normal_consistency", "depth_normal_residuals", "plane_prediction_errors", "PLANE_ALTERNATIVES"]
+__all__ = ["PLANE_ALTERNATIVES", "DepthNormalConsistency", "depth_normal_consistency", "depth_normal_residuals",
+           "plane_prediction_errors"]
 
 
 def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor):
