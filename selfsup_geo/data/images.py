@@ -36,13 +36,13 @@ def apply_colour_map(x: torch.Tensor, A: torch.Tensor, b: torch.Tensor) -> torch
     CPUs, and the dataset's float path and :func:`finish_images` must agree bit for bit on any machine (an AMD EPYC
     showed one-ulp differences between numpy's and torch's 3x3 products).
     """
-    A, b = A.to(x), b.to(x)
-    x0, x1, x2 = x[..., 0, :, :], x[..., 1, :, :], x[..., 2, :, :]
-    rows = []
-    for c in range(3):
-        a = A[..., c, :, None, None]  # (..., 3, 1, 1)
-        rows.append((a[..., 0, :, :] * x0 + a[..., 1, :, :] * x1 + a[..., 2, :, :] * x2) + b[..., c, None, None])
-    return torch.stack(rows, -3).clamp_(0.0, 1.0)
+    A, b = A.to(x)[..., None, None], b.to(x)[..., None, None]  # (..., 3, 3, 1, 1), (..., 3, 1, 1)
+    # Column j of A times channel j, for the three output channels at once: seven operations on whole images.
+    y = A[..., :, 0, :, :] * x[..., 0:1, :, :]
+    y += A[..., :, 1, :, :] * x[..., 1:2, :, :]
+    y += A[..., :, 2, :, :] * x[..., 2:3, :, :]
+    y += b
+    return y.clamp_(0.0, 1.0)
 
 
 def finish_images(batch: Mapping[str, torch.Tensor]) -> Mapping[str, torch.Tensor]:
