@@ -131,7 +131,10 @@ class DepthNormalRegionOracle(LossTerm):
     def forward(self, *, inv_depth, normals, normals_gt, K, image) -> TermOutput:
         check_map("normals", normals, 3)
         true, valid = normals_at(normals_gt.to(normals.dtype), normals.shape[-2:])
-        fronto = torch.rad2deg(torch.arccos((-true[:, 2:3]).clamp(-1.0, 1.0))) <= self.tilt_deg
+        # The evaluation's own split (imported here: the loss package does not load the evaluation's at import).
+        from ..eval.regions import tilt_from_fronto_parallel_deg
+
+        fronto = tilt_from_fronto_parallel_deg(true) <= self.tilt_deg
         replace = valid & (fronto if self.region == "fronto" else ~fronto)
         mixed = torch.where(replace, true, normals)
         if self.scale_invariant:
