@@ -18,24 +18,18 @@ from __future__ import annotations
 
 import argparse
 import csv
-from pathlib import Path
 
 import torch
+from _test_images import add_arguments, checkpoint_of, scored_batches, test_datamodule
 
-from selfsup_geo.checkpoint import load_module
-from selfsup_geo.data import SyntheticDataModule
+from selfsup_geo.benchmark.rescore import load_for_scoring
 from selfsup_geo.eval.depth_protocol import DepthEvaluator
-from selfsup_geo.eval.regions import region_masks
 
 REGIONS = ("all", "low_texture", "textured", "low_texture_tilted", "tilted", "fronto", "near", "far")
 ABS_REL = ("abs_rel", "abs_rel_median_scaled")
 
 
-def checkpoint_of(path: Path) -> Path:
-    return path / "checkpoints" / "last.ckpt" if path.is_dir() else path
-
-
-def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str, torch.Tensor]:
+def log_ratios(module, datamodule, images: int) -> dict[str, torch.Tensor]:
     """Per region, the log(D / D_gt) of every valid pixel of the first ``images`` test images; and per image its
     abs_rel, metric and median-scaled (keys of :data:`ABS_REL`)."""
     module.eval()
@@ -43,46 +37,29 @@ def log_ratios(module, datamodule: SyntheticDataModule, images: int) -> dict[str
     # the evaluation's own protocol (no crop), metric and with per-image median scaling
     evaluators = {key: DepthEvaluator(module.min_depth, module.max_depth, crop=None, median_scaling=scaled)
                   for key, scaled in zip(ABS_REL, (False, True))}
-    seen = 0
-    with torch.no_grad():
-        for batch in datamodule.test_dataloader():
-            if seen >= images:
-                break
-            pred = module._full_resolution(batch["image"], module.predict_geometry(batch))
-            depth = pred["depth"].float().clamp(module.min_depth, module.max_depth)
-            gt = batch["depth_gt"].float()
-            valid = (gt > module.min_depth) & (gt < module.max_depth)
-            masks = {"all": valid, **region_masks(batch["image"], batch["normals_gt"], valid, depth_gt=gt)}
-            ratio = torch.log(depth / gt.clamp_min(1e-6))
-            for k in REGIONS:
-                found[k].append(ratio[masks[k]])
-            for b in range(gt.shape[0]):
-                for key, evaluator in evaluators.items():
-                    metrics = evaluator.add(gt[b, 0], depth[b, 0])
-                    if metrics is not None:
-                        found[key].append(torch.tensor([metrics["abs_rel"]]))
-            seen += batch["image"].shape[0]
+    for batch, _, depth, _, masks in scored_batches(module, datamodule, images, module.min_depth, module.max_depth):
+        gt = batch["depth_gt"].float()
+        ratio = torch.log(depth / gt.clamp_min(1e-6))
+        for k in REGIONS:
+            found[k].append(ratio[masks[k]])
+        for b in range(gt.shape[0]):
+            for key, evaluator in evaluators.items():
+                metrics = evaluator.add(gt[b, 0], depth[b, 0])
+                if metrics is not None:
+                    found[key].append(torch.tensor([metrics["abs_rel"]]))
     return {k: torch.cat(v) for k, v in found.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+", type=Path, help="checkpoints or run directories")
-    parser.add_argument("--size", default="64x208", help="HxW of the test images (the runs' training size)")
-    parser.add_argument("--images", type=int, default=48)
-    parser.add_argument("--num-test", type=int, default=200, help="size of the test split the images come from")
-    parser.add_argument("--csv", type=Path)
+    add_arguments(parser, images=48)
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    height, width = (int(x) for x in args.size.split("x"))
-    datamodule = SyntheticDataModule(height=height, width=width, batch_size=8, num_workers=0,
-                                     num_test=args.num_test, cache_dir=None)
-    datamodule.setup("test")
+    datamodule, height, width = test_datamodule(args)
     rows = []
     print(f"median log(D / D_gt) over the first {args.images} test images at {height}x{width} (positive: too far)")
     print("run".ljust(60) + "".join(f"{k:>19}" for k in (*REGIONS, *ABS_REL)))
     for run in args.runs:
-        module, _ = load_module(checkpoint_of(run))
+        module, _ = load_for_scoring(checkpoint_of(run))
         ratios = log_ratios(module, datamodule, args.images)
         row = {"run": str(run), **{k: float(ratios[k].median()) if ratios[k].numel() else float("nan") for k in REGIONS},
                **{k: float(ratios[k].mean()) for k in ABS_REL}}

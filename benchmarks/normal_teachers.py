@@ -26,19 +26,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from _test_images import add_arguments, checkpoint_of, test_datamodule
 from kornia.filters import box_blur
 
-from selfsup_geo.checkpoint import load_module
-from selfsup_geo.data import SyntheticDataModule
+from selfsup_geo.benchmark.rescore import load_for_scoring
 from selfsup_geo.eval.metrics import angular_error_deg
 from selfsup_geo.eval.regions import region_masks
 from selfsup_geo.geometry import backproject, normals_from_depth
 
 REGIONS = ("all", "tilted", "fronto", "near", "far", "far_fronto", "low_texture")
-
-
-def checkpoint_of(path: Path) -> Path:
-    return path / "checkpoints" / "last.ckpt" if path.is_dir() else path
 
 
 def smoothed_depth(depth: torch.Tensor, radius: int) -> torch.Tensor:
@@ -160,23 +156,15 @@ def teacher_errors(depth_of, datamodule, images: int, radii, pca_radii=(), segme
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+", help="checkpoints or run directories, or 'gt' for the true depth")
-    parser.add_argument("--size", default="64x208", help="HxW of the test images (the runs' training size)")
-    parser.add_argument("--images", type=int, default=48)
-    parser.add_argument("--num-test", type=int, default=200, help="size of the test split the images come from")
+    add_arguments(parser, images=48)  # a run may also be 'gt', the true depth
     parser.add_argument("--radii", type=int, nargs="+", default=[0, 1, 2, 4, 8])
     parser.add_argument("--pca-radii", type=int, nargs="*", default=[1, 2, 4],
                         help="window radii of the local plane fit (window_plane_normals)")
     parser.add_argument("--segment-scales", type=float, nargs="*", default=[],
                         help="plane fits over Felzenszwalb segments of the image at these scales (needs scikit-image)")
-    parser.add_argument("--csv", type=Path)
     parser.add_argument("--plot", type=Path, help="PNG: error against support radius, tilted and fronto-parallel")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    height, width = (int(x) for x in args.size.split("x"))
-    datamodule = SyntheticDataModule(height=height, width=width, batch_size=8, num_workers=0,
-                                     num_test=args.num_test, cache_dir=None)
-    datamodule.setup("test")
+    datamodule, height, width = test_datamodule(args)
     rows = []
     print(f"mean angular error (degrees) of normals from depth after a (2r+1)^2 box filter of 1/D, first "
           f"{args.images} test images at {height}x{width}")
@@ -187,7 +175,7 @@ def main() -> None:
                 gt = batch["depth_gt"].float()  # no ground truth (sky): as far as the evaluation caps
                 return torch.where((gt > 0.1) & (gt < 80.0), gt, torch.full_like(gt, 80.0)), None
         else:
-            module, _ = load_module(checkpoint_of(Path(run)))
+            module, _ = load_for_scoring(checkpoint_of(run))
             module.eval()
 
             def depth_of(batch, module=module):

@@ -103,6 +103,7 @@ def test_depth_bias_writes_a_row_per_checkpoint(tiny_checkpoint, tmp_path, monke
     import runpy  # in this process: the script is a few lines over the package, a subprocess would be its imports
 
     out = tmp_path / "bias.csv"
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))  # as when run as a script: its folder first
     monkeypatch.setattr(sys, "argv", ["depth_bias.py", str(tiny_checkpoint), "--size", "32x96", "--images", "2",
                                       "--num-test", "2", "--csv", str(out)])
     runpy.run_path(str(REPO / "benchmarks" / "depth_bias.py"), run_name="__main__")
@@ -129,3 +130,34 @@ def test_main_job_report_reads_runs_and_time_files(tmp_path):
     assert "new: wall 501 s (0.514x)" in text and "final val/abs_rel 0.2520" in text
     rows = out.read_text().splitlines()
     assert len(rows) == 1 + 2 * 3 and rows[1].startswith("old,0,1.04") and out.with_suffix(".png").exists()
+
+
+def test_plane_winners_finds_the_fronto_parallel_plane_where_it_is_right(tiny_checkpoint, tmp_path, monkeypatch,
+                                                                        capsys):
+    import csv
+    import importlib
+    import runpy
+
+    import torch
+    from _analytic import plane_sequence
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    winners = importlib.import_module("plane_winners")
+    s = plane_sequence(32, 96, tilt=35.0)
+    inv, normals, K = s["inv_depth"], s["normals"], s["K"]
+    # a tilted plane with its own normals: N's plane is exact, the fronto-parallel one wins nowhere
+    assert winners.fronto_wins(inv, normals, K)[:, :, :-1, :-1].max() == 0
+    # a fronto-parallel depth (constant) under the tilted normals: the fixed plane wins at every pair
+    flat = winners.fronto_wins(torch.full_like(inv, 0.2), normals, K)
+    assert flat[:, 0, :, :-1].min() == 1 and flat[:, 1, :-1, :].min() == 1
+    rules = winners.winner_masks(flat, [1])
+    assert rules["both"].all() and rules["vote_r1"].all()
+
+    out = tmp_path / "winners.csv"
+    monkeypatch.setattr(sys, "argv", ["plane_winners.py", str(tiny_checkpoint), "--size", "32x96", "--images", "2",
+                                      "--num-test", "2", "--vote-radii", "1", "--csv", str(out)])
+    runpy.run_path(str(REPO / "benchmarks" / "plane_winners.py"), run_name="__main__")
+    assert "fronto-parallel plane wins" in capsys.readouterr().out
+    rows = {r["rule"]: r for r in csv.DictReader(out.open())}
+    assert set(rows) == {"NormalNet", "both", "vote_r1"}
+    assert all(0 <= float(rows[r][f"wins_{k}"]) <= 1 for r in ("both", "vote_r1") for k in ("tilted", "fronto"))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import sys
 from pathlib import Path
 
 import torch
@@ -12,6 +13,7 @@ from _analytic import kitti_like_K, plane_normal, render_plane
 from selfsup_geo.eval.metrics import angular_error_deg
 from selfsup_geo.geometry import backproject
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # the script's own imports
 _spec = importlib.util.spec_from_file_location(
     "normal_teachers", Path(__file__).resolve().parents[1] / "benchmarks" / "normal_teachers.py")
 teachers = importlib.util.module_from_spec(_spec)

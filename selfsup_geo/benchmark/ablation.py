@@ -80,22 +80,33 @@ def run_overrides(loss: str, seed: int, budget: Budget, run_dir: Path, extra: li
             "callbacks.model_summary=null", *extra]
 
 
+def per_image_metrics(module, loader, max_images: int | None = None) -> list[dict[str, float]]:
+    """``module``'s metrics (:meth:`~selfsup_geo.lightning.SelfSupGeoModule.geometry_metrics`, by region) of every
+    image of ``loader``, in order, the first ``max_images`` of them (all when None)."""
+    module.eval()
+    images: list[dict[str, float]] = []
+    with torch.no_grad():
+        for batch in loader:
+            for b in range(batch["image"].shape[0]):
+                if max_images is not None and len(images) >= max_images:
+                    return images
+                one = {k: v[b:b + 1] for k, v in batch.items() if torch.is_tensor(v)}
+                images.append(module.geometry_metrics(one, by_region=True))
+    return images
+
+
+def mean_over_images(images: list[dict[str, float]]) -> dict[str, float]:
+    """Per key, the mean over the images that have it (a region an image lacks does not count as zero)."""
+    keys = sorted({k for m in images for k in m})
+    return {k: sum(m[k] for m in images if k in m) / sum(k in m for m in images) for k in keys}
+
+
 def evaluate_on_test_split(module, datamodule, max_batches: int | None = None) -> dict[str, float]:
     """Per-image metrics of ``module`` (final weights) on the synthetic test split, averaged over images."""
     datamodule.setup("test")
-    module.eval()
-    sums: dict[str, float] = {}
-    counts: dict[str, int] = {}
-    with torch.no_grad():
-        for i, batch in enumerate(datamodule.test_dataloader()):
-            if max_batches is not None and i >= max_batches:
-                break
-            for b in range(batch["image"].shape[0]):
-                one = {k: v[b:b + 1] for k, v in batch.items() if torch.is_tensor(v)}
-                for k, v in module.geometry_metrics(one, by_region=True).items():
-                    sums[k] = sums.get(k, 0.0) + float(v)
-                    counts[k] = counts.get(k, 0) + 1
-    return {k: sums[k] / counts[k] for k in sorted(sums)}
+    loader = datamodule.test_dataloader()
+    limit = None if max_batches is None else max_batches * loader.batch_size
+    return mean_over_images(per_image_metrics(module, loader, limit))
 
 
 def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str]) -> dict[str, float]:
@@ -184,7 +195,13 @@ def _tabulate(argv: list[str]) -> int:
     return tabulate(argv)
 
 
-COMMANDS = {"ablation": ablation, "tabulate": _tabulate}
+def _rescore(argv: list[str]) -> int:
+    from .rescore import rescore
+
+    return rescore(argv)
+
+
+COMMANDS = {"ablation": ablation, "tabulate": _tabulate, "rescore": _rescore}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,183 @@
+"""``python -m selfsup_geo.benchmark rescore``: score finished runs again on another split or more images.
+
+An ablation scores each run's final weights on the first ``num_test`` images of the synthetic test split, and the
+runs' validation curves come from the ``num_val`` images of the val split. Effects of a few percent between priors
+are of the size of what 64 or 200 images can tell apart, and the two splits can disagree (docs/benchmarks.md).
+Since every sample is a pure function of (seed, split, index), a larger split holds the smaller one as its first
+images, so a run can be scored again on 1,000 test images, or on the validation images with the test split's
+code, without training again:
+
+    python -m selfsup_geo.benchmark rescore --out outputs/benchmark/rescore_test1000 --split test --num 1000 \\
+        --run baseline=outputs/benchmark/ablation/tuned_baseline_research \\
+        --run full=outputs/benchmark/ablation/tuned_full_research --reference baseline
+
+Each run ``DIR/seed_<k>`` (its ``checkpoints/last.ckpt``) is scored at its own training size and data options and
+written to ``<out>/<NAME>/seed_<k>/`` as ``test_metrics.json`` (the ablation's format, so ``tabulate --run`` reads
+it; a run already scored is not scored again) and ``per_image.csv``. Beside the ablation's tables (differences
+paired by seed), ``<out>/paired_images.md`` pairs the runs of each seed image by image: the mean difference in
+abs_rel against the reference with its standard error over the images, and the share of images on which the row is
+better. A difference several standard errors from zero is decided by these images for that pair of runs; whether it
+holds for other seeds is what the seed-paired table says.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import shutil
+from pathlib import Path
+
+from .ablation import mean_over_images, per_image_metrics
+from .tables import write_results
+
+__all__ = ["image_paired_differences", "load_for_scoring", "rescore", "score_run"]
+
+PER_IMAGE_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "normals_net_mean", "normals_from_depth_mean")
+FALLBACK_LOSS = "tuned_full_research"  # uses every input, so every net of a checkpoint runs
+
+
+def load_for_scoring(checkpoint: Path):
+    """The checkpoint's module in eval mode. Scoring does not use the loss, so a checkpoint whose stored loss no
+    longer builds (an option renamed since it was trained) gets ``conf/loss/tuned_full_research.yaml`` in its
+    place, which asks the nets for everything; its weights load strictly as always."""
+    from omegaconf import OmegaConf
+
+    from ..checkpoint import CONFIG_KEY, CheckpointError, load_checkpoint, load_module
+    from ..config import CONFIG_DIR
+
+    try:
+        return load_module(checkpoint)
+    except CheckpointError as err:
+        if "stored model config cannot be built" not in str(err):
+            raise
+        print(f"[rescore] {err}; scoring with loss={FALLBACK_LOSS} in its place (the loss is not used)", flush=True)
+    stored = OmegaConf.create(load_checkpoint(checkpoint)[CONFIG_KEY])
+    loss = OmegaConf.load(Path(CONFIG_DIR) / "loss" / f"{FALLBACK_LOSS}.yaml")
+    module, _ = load_module(checkpoint, {"model": stored.model, "loss": loss})
+    return module, stored
+
+
+def score_run(seed_dir: Path, out_dir: Path, split: str, num: int, num_workers: int = 0) -> dict[str, float]:
+    """Score ``seed_dir``'s final weights on the first ``num`` images of ``split``; cached in ``out_dir``."""
+    result_file = out_dir / "test_metrics.json"
+    if result_file.exists():
+        return json.loads(result_file.read_text())
+    from hydra.utils import instantiate
+
+    checkpoint = seed_dir / "checkpoints" / "last.ckpt"
+    module, run_cfg = load_for_scoring(checkpoint)
+    data_cfg = run_cfg.data.copy()
+    data_cfg[f"num_{split}"] = num
+    data_cfg.num_workers = num_workers
+    datamodule = instantiate(data_cfg)
+    datamodule.setup("test" if split == "test" else "fit")
+    loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
+    images = per_image_metrics(module, loader)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / "per_image.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["image", *PER_IMAGE_KEYS])
+        for i, m in enumerate(images):
+            writer.writerow([i, *(m.get(k, "") for k in PER_IMAGE_KEYS)])
+    metrics = mean_over_images(images)
+    metrics.update(images=len(images))
+    curves = seed_dir / "learning_curves.csv"
+    if curves.exists():
+        shutil.copyfile(curves, out_dir / "learning_curves.csv")
+    tmp = result_file.with_suffix(".tmp")
+    tmp.write_text(json.dumps({**metrics, "split": split, "checkpoint": str(checkpoint)}, indent=2))
+    tmp.replace(result_file)
+    return json.loads(result_file.read_text())
+
+
+def read_per_image(path: Path, key: str = "abs_rel") -> list[float]:
+    with open(path, newline="") as f:
+        return [float(row[key]) if row[key] != "" else math.nan for row in csv.DictReader(f)]
+
+
+def image_paired_differences(row: list[float], reference: list[float]) -> dict[str, float]:
+    """Image by image ``row - reference`` over the images both score: mean, standard error, share of images where
+    ``row`` is lower, and the count."""
+    pairs = [(a, b) for a, b in zip(row, reference) if math.isfinite(a) and math.isfinite(b)]
+    n = len(pairs)
+    if n < 2:
+        raise ValueError(f"need at least two images scored by both runs, got {n}")
+    d = [a - b for a, b in pairs]
+    mean = sum(d) / n
+    se = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n)
+    ref_mean = sum(b for _, b in pairs) / n
+    return {"mean": mean, "se": se, "relative": mean / ref_mean, "better": sum(x < 0 for x in d) / n, "n": n}
+
+
+def format_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]], reference: str,
+                        key: str = "abs_rel") -> str:
+    lines = [(f"Image-paired differences in {key} against `{reference}` (same seed, same images; mean ± standard "
+              f"error over the images, relative to the reference's mean, share of images where the row is lower):"),
+             "", "| row | seed | images | Δ mean ± s.e. | relative | z | images better |", "|---|---|---|---|---|---|---|"]
+    for name in names:
+        if name == reference:
+            continue
+        for seed in seeds[name]:
+            if seed not in seeds[reference]:
+                continue
+            ref = read_per_image(out / reference / f"seed_{seed}" / "per_image.csv", key)
+            mine = read_per_image(out / name / f"seed_{seed}" / "per_image.csv", key)
+            d = image_paired_differences(mine, ref)
+            z = d["mean"] / d["se"] if d["se"] > 0 else math.inf
+            lines.append(f"| {name} | {seed} | {d['n']} | {d['mean']:+.4f} ± {d['se']:.4f} | {100 * d['relative']:+.1f}% "
+                         f"| {z:+.1f} | {100 * d['better']:.0f}% |")
+    return "\n".join(lines) + "\n"
+
+
+def _name_and_dir(spec: str) -> tuple[str, Path]:
+    name, sep, value = spec.partition("=")
+    if not sep or not name or not value:
+        raise argparse.ArgumentTypeError(f"--run takes NAME=DIR, got {spec!r}")
+    return name, Path(value)
+
+
+def rescore(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m selfsup_geo.benchmark rescore", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--run", action="append", default=[], type=_name_and_dir, metavar="NAME=DIR",
+                        help="a row: a loss directory of an ablation's --out (its seed_<k> runs); repeatable")
+    parser.add_argument("--split", choices=("test", "val"), default="test")
+    parser.add_argument("--num", type=int, required=True, help="images: the first NUM of the split")
+    parser.add_argument("--seeds", type=int, nargs="+", help="only these seeds (default: every seed_<k> found)")
+    parser.add_argument("--reference", help="the row differences are taken against (default: the first)")
+    parser.add_argument("--workers", type=int, default=0, help="data loader workers")
+    args = parser.parse_args(argv)
+    if not args.run:
+        parser.error("name at least one row with --run NAME=DIR")
+    if args.num < 2:
+        parser.error(f"--num must be at least 2, got {args.num}")
+    names = [name for name, _ in args.run]
+    if len(set(names)) != len(names):
+        parser.error(f"--run names must be distinct, got {names}")
+    reference = args.reference or names[0]
+    if reference not in names:
+        parser.error(f"--reference {reference!r} must be one of the rows {names}")
+    results: dict[str, dict[int, dict[str, float]]] = {}
+    seeds: dict[str, list[int]] = {}
+    for name, loss_dir in args.run:
+        found = sorted(int(d.name[5:]) for d in loss_dir.glob("seed_*") if d.name[5:].isdigit()
+                       and (d / "checkpoints" / "last.ckpt").exists())
+        found = [s for s in found if args.seeds is None or s in args.seeds]
+        if not found:
+            parser.error(f"{loss_dir}: no seed_<k>/checkpoints/last.ckpt{' of seeds ' + str(args.seeds) if args.seeds else ''}")
+        seeds[name] = found
+        for seed in found:
+            print(f"[rescore] {name} seed {seed}: {loss_dir / f'seed_{seed}'} on {args.num} {args.split} images",
+                  flush=True)
+            results.setdefault(name, {})[seed] = score_run(loss_dir / f"seed_{seed}", args.out / name / f"seed_{seed}",
+                                                          args.split, args.num, args.workers)
+    header = (f"Final weights scored on the first {args.num} images of the synthetic {args.split} split. Rows: "
+              + "; ".join(f"{name} ({loss_dir})" for name, loss_dir in args.run) + ".\n\n")
+    text = write_results(args.out, results, header, [], reference)
+    paired = format_image_paired(args.out, names, seeds, reference)
+    (args.out / "paired_images.md").write_text(paired)
+    print(text + "\n" + paired)
+    return 0
