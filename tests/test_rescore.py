@@ -87,3 +87,17 @@ def test_rescore_names_what_is_missing(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["rescore", "--out", str(tmp_path), "--num", "4", "--run", f"x={tmp_path / 'nowhere'}"])
     assert "no seed_<k>/checkpoints/last.ckpt" in capsys.readouterr().err
+
+
+def test_a_run_still_training_is_not_scored(tiny_ablation, tmp_path, capsys):
+    loss_dir = tmp_path / "runs"
+    checkpoint = torch.load(tiny_ablation / "baseline" / "seed_0" / "checkpoints" / "last.ckpt", map_location="cpu",
+                            weights_only=False)
+    checkpoint["selfsup_geo_config"]["trainer"]["max_steps"] = 3000  # a periodic last.ckpt at step 1 of 3000
+    (loss_dir / "seed_0" / "checkpoints").mkdir(parents=True)
+    torch.save(checkpoint, loss_dir / "seed_0" / "checkpoints" / "last.ckpt")
+    with pytest.raises(SystemExit):
+        main(["rescore", "--out", str(tmp_path / "out"), "--num", "2", "--run", f"x={loss_dir}"])
+    assert "at step 1 of 3000" in capsys.readouterr().out
+    assert main(["rescore", "--out", str(tmp_path / "out"), "--num", "2", "--run", f"x={loss_dir}",
+                 "--allow-unfinished"]) == 0

@@ -59,6 +59,16 @@ def load_for_scoring(checkpoint: Path):
     return module, stored
 
 
+def training_progress(checkpoint: Path) -> tuple[int, int | None]:
+    """(the checkpoint's step, the run's ``trainer.max_steps`` or None): a periodic ``last.ckpt`` of a run still
+    training is not its final weights."""
+    from ..checkpoint import CONFIG_KEY, load_checkpoint
+
+    stored = load_checkpoint(checkpoint)
+    max_steps = ((stored.get(CONFIG_KEY) or {}).get("trainer") or {}).get("max_steps")
+    return int(stored.get("global_step", 0)), (int(max_steps) if max_steps is not None and max_steps > 0 else None)
+
+
 def score_run(seed_dir: Path, out_dir: Path, split: str, num: int, num_workers: int = 0) -> dict[str, float]:
     """Score ``seed_dir``'s final weights on the first ``num`` images of ``split``; cached in ``out_dir``."""
     result_file = out_dir / "test_metrics.json"
@@ -149,6 +159,8 @@ def rescore(argv: list[str]) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", help="only these seeds (default: every seed_<k> found)")
     parser.add_argument("--reference", help="the row differences are taken against (default: the first)")
     parser.add_argument("--workers", type=int, default=0, help="data loader workers")
+    parser.add_argument("--allow-unfinished", action="store_true",
+                        help="also score a run whose last.ckpt is short of its trainer.max_steps")
     args = parser.parse_args(argv)
     if not args.run:
         parser.error("name at least one row with --run NAME=DIR")
@@ -166,6 +178,14 @@ def rescore(argv: list[str]) -> int:
         found = sorted(int(d.name[5:]) for d in loss_dir.glob("seed_*") if d.name[5:].isdigit()
                        and (d / "checkpoints" / "last.ckpt").exists())
         found = [s for s in found if args.seeds is None or s in args.seeds]
+        for seed in list(found):
+            if (args.out / name / f"seed_{seed}" / "test_metrics.json").exists():
+                continue
+            step, max_steps = training_progress(loss_dir / f"seed_{seed}" / "checkpoints" / "last.ckpt")
+            if max_steps is not None and step < max_steps and not args.allow_unfinished:
+                print(f"[rescore] {name} seed {seed}: skipped, still training or stopped early (its last.ckpt is "
+                      f"at step {step} of {max_steps}; --allow-unfinished scores it)", flush=True)
+                found.remove(seed)
         if not found:
             parser.error(f"{loss_dir}: no seed_<k>/checkpoints/last.ckpt{' of seeds ' + str(args.seeds) if args.seeds else ''}")
         seeds[name] = found
