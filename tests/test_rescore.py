@@ -40,6 +40,7 @@ def test_rescore_reproduces_the_ablation_and_extends_it(tiny_ablation, tmp_path)
     assert len(three) == 3 and three[:2] == pytest.approx(two, rel=1e-12)  # the larger split holds the smaller
     paired = (tmp_path / "more" / "paired_images.md").read_text()
     assert "| sn | 0 | 3 |" in paired
+    assert (tmp_path / "more" / "paired_images.png").stat().st_size > 0
     assert "Table I" in (tmp_path / "more" / "tables.md").read_text()
 
 
@@ -79,6 +80,7 @@ def test_image_paired_differences():
     assert d["n"] == 3 and d["mean"] == pytest.approx(-0.1)
     assert d["se"] == pytest.approx(0.1 / math.sqrt(3))  # differences -0.1, 0, -0.2: sample std 0.1
     assert d["better"] == pytest.approx(2 / 3) and d["relative"] == pytest.approx(-0.1 / 0.3)
+    assert d["median_relative"] == pytest.approx(-0.4)  # relative changes -0.5, 0, -0.4
     with pytest.raises(ValueError, match="at least two images"):
         image_paired_differences([0.1], [0.2])
 

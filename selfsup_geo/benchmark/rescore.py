@@ -108,8 +108,10 @@ def read_per_image(path: Path, key: str = "abs_rel") -> list[float]:
 
 
 def image_paired_differences(row: list[float], reference: list[float]) -> dict[str, float]:
-    """Image by image ``row - reference`` over the images both score: mean, standard error, share of images where
-    ``row`` is lower, and the count."""
+    """Image by image ``row - reference`` over the images both score: mean, standard error, the mean relative to
+    the reference's, the median image's relative change ``(row - reference) / reference``, the share of images
+    where ``row`` is lower, and the count. The mean is what the tables report; the median image says whether a
+    mean change is carried by most images or by a few."""
     pairs = [(a, b) for a, b in zip(row, reference) if math.isfinite(a) and math.isfinite(b)]
     n = len(pairs)
     if n < 2:
@@ -118,14 +120,19 @@ def image_paired_differences(row: list[float], reference: list[float]) -> dict[s
     mean = sum(d) / n
     se = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n)
     ref_mean = sum(b for _, b in pairs) / n
-    return {"mean": mean, "se": se, "relative": mean / ref_mean, "better": sum(x < 0 for x in d) / n, "n": n}
+    ratios = sorted((a - b) / b for a, b in pairs)
+    median = ratios[n // 2] if n % 2 else 0.5 * (ratios[n // 2 - 1] + ratios[n // 2])
+    return {"mean": mean, "se": se, "relative": mean / ref_mean, "median_relative": median,
+            "better": sum(x < 0 for x in d) / n, "n": n}
 
 
 def format_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]], reference: str,
                         key: str = "abs_rel") -> str:
     lines = [(f"Image-paired differences in {key} against `{reference}` (same seed, same images; mean ± standard "
-              f"error over the images, relative to the reference's mean, share of images where the row is lower):"),
-             "", "| row | seed | images | Δ mean ± s.e. | relative | z | images better |", "|---|---|---|---|---|---|---|"]
+              f"error over the images, relative to the reference's mean, z = mean / s.e., the median image's relative "
+              f"change, share of images where the row is lower):"),
+             "", "| row | seed | images | Δ mean ± s.e. | relative | z | median image | images better |",
+             "|---|---|---|---|---|---|---|---|"]
     for name in names:
         if name == reference:
             continue
@@ -137,8 +144,53 @@ def format_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]]
             d = image_paired_differences(mine, ref)
             z = d["mean"] / d["se"] if d["se"] > 0 else math.inf
             lines.append(f"| {name} | {seed} | {d['n']} | {d['mean']:+.4f} ± {d['se']:.4f} | {100 * d['relative']:+.1f}% "
-                         f"| {z:+.1f} | {100 * d['better']:.0f}% |")
+                         f"| {z:+.1f} | {100 * d['median_relative']:+.1f}% | {100 * d['better']:.0f}% |")
     return "\n".join(lines) + "\n"
+
+
+def plot_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]], reference: str,
+                      key: str = "abs_rel") -> Path | None:
+    """``<out>/paired_images.png``: per row, every image's ``key`` against the reference's (log-log, one colour per
+    seed, the diagonal dashed), and the distribution of the relative change image by image with its median and
+    the change of the mean marked: a mean carried by a few images shows as a long tail."""
+    rows = [n for n in names if n != reference and set(seeds[n]) & set(seeds[reference])]
+    if not rows:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(rows), 2, figsize=(11, 4.2 * len(rows)), squeeze=False)
+    for (scatter, hist), name in zip(axes, rows):
+        changes, mean_changes = [], []
+        for k, seed in enumerate(s for s in seeds[name] if s in seeds[reference]):
+            ref = read_per_image(out / reference / f"seed_{seed}" / "per_image.csv", key)
+            mine = read_per_image(out / name / f"seed_{seed}" / "per_image.csv", key)
+            pairs = [(a, b) for a, b in zip(mine, ref) if math.isfinite(a) and math.isfinite(b) and b > 0]
+            scatter.scatter([b for _, b in pairs], [a for a, _ in pairs], s=4, alpha=0.4, color=f"C{k}",
+                            label=f"seed {seed}")
+            changes += [100 * (a - b) / b for a, b in pairs]
+            mean_changes.append(100 * image_paired_differences(mine, ref)["relative"])
+        lo = min(min(v for v in changes), -100)
+        scatter.plot([0.03, 3], [0.03, 3], "k--", lw=0.8)
+        scatter.set(xscale="log", yscale="log", xlabel=f"{reference}: {key} per image", ylabel=f"{name}: {key}",
+                    title=f"{name} against {reference}, image by image")
+        scatter.legend(fontsize=8)
+        hist.hist(changes, bins=80, range=(max(lo, -100), min(max(changes), 200)), color="C7")
+        ordered = sorted(changes)
+        hist.axvline(ordered[len(ordered) // 2], color="C0", label=f"median image {ordered[len(ordered) // 2]:+.1f}%")
+        hist.axvline(sum(mean_changes) / len(mean_changes), color="C3",
+                     label=f"change of the mean {sum(mean_changes) / len(mean_changes):+.1f}%")
+        hist.axvline(0, color="k", lw=0.8)
+        hist.set(xlabel=f"relative change of {key}, % per image (all seeds)", ylabel="images",
+                 title="image by image")
+        hist.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "paired_images.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def _name_and_dir(spec: str) -> tuple[str, Path]:
@@ -199,5 +251,6 @@ def rescore(argv: list[str]) -> int:
     text = write_results(args.out, results, header, [], reference)
     paired = format_image_paired(args.out, names, seeds, reference)
     (args.out / "paired_images.md").write_text(paired)
+    plot_image_paired(args.out, names, seeds, reference)
     print(text + "\n" + paired)
     return 0
