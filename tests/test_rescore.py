@@ -41,6 +41,10 @@ def test_rescore_reproduces_the_ablation_and_extends_it(tiny_ablation, tmp_path)
     paired = (tmp_path / "more" / "paired_images.md").read_text()
     assert "| sn | 0 | 3 |" in paired
     assert (tmp_path / "more" / "paired_images.png").stat().st_size > 0
+    with open(tmp_path / "more" / "per_image.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [(r["row"], r["image"]) for r in table] == [("base", "0"), ("base", "1"), ("base", "2"), ("sn", "0"),
+                                                        ("sn", "1"), ("sn", "2")]
     assert "Table I" in (tmp_path / "more" / "tables.md").read_text()
 
 

@@ -148,6 +148,20 @@ def format_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]]
     return "\n".join(lines) + "\n"
 
 
+def write_per_image_table(out: Path, names: list[str], seeds: dict[str, list[int]]) -> Path:
+    """``<out>/per_image.csv``: every row's and seed's per-image metrics in one table (row, seed, image, ...)."""
+    path = out / "per_image.csv"
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["row", "seed", "image", *PER_IMAGE_KEYS])
+        for name in names:
+            for seed in seeds[name]:
+                with open(out / name / f"seed_{seed}" / "per_image.csv", newline="") as g:
+                    for r in csv.DictReader(g):
+                        writer.writerow([name, seed, r["image"], *(r.get(k, "") for k in PER_IMAGE_KEYS)])
+    return path
+
+
 def plot_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]], reference: str,
                       key: str = "abs_rel") -> Path | None:
     """``<out>/paired_images.png``: per row, every image's ``key`` against the reference's (log-log, one colour per
@@ -251,6 +265,7 @@ def rescore(argv: list[str]) -> int:
     text = write_results(args.out, results, header, [], reference)
     paired = format_image_paired(args.out, names, seeds, reference)
     (args.out / "paired_images.md").write_text(paired)
+    write_per_image_table(args.out, names, seeds)
     plot_image_paired(args.out, names, seeds, reference)
     print(text + "\n" + paired)
     return 0
