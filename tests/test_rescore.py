@@ -107,3 +107,23 @@ def test_a_run_still_training_is_not_scored(tiny_ablation, tmp_path, capsys):
     assert "at step 1 of 3000" in capsys.readouterr().out
     assert main(["rescore", "--out", str(tmp_path / "out"), "--num", "2", "--run", f"x={loss_dir}",
                  "--allow-unfinished"]) == 0
+
+
+def test_worst_images_lists_where_a_row_loses_most(tiny_ablation, tmp_path, monkeypatch, capsys):
+    import runpy
+    import sys
+    from pathlib import Path
+
+    out = tmp_path / "rescored"
+    assert main(["rescore", "--out", str(out), "--num", "3", "--run", f"base={tiny_ablation / 'baseline'}",
+                 "--run", f"sn={tiny_ablation / 'stereo_normal'}"]) == 0
+    capsys.readouterr()
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "worst_images.py"
+    monkeypatch.setattr(sys, "argv", ["worst_images.py", str(out), "--reference", "base", "--row", "sn",
+                                      "--count", "2", "--plot", str(tmp_path / "worst.png")])
+    runpy.run_path(str(script), run_name="__main__")
+    text = capsys.readouterr().out
+    base, sn = (_per_image(out / n / "seed_0" / "per_image.csv") for n in ("base", "sn"))
+    first = max(range(3), key=lambda i: sn[i] - base[i])
+    assert f"image {first}: Δ abs_rel {sn[first] - base[first]:+.3f}" in text  # the largest loss first
+    assert text.count("of pixels > 2x too far") == 4 and (tmp_path / "worst.png").stat().st_size > 0

@@ -149,7 +149,8 @@ def format_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]]
 
 
 def write_per_image_table(out: Path, names: list[str], seeds: dict[str, list[int]]) -> Path:
-    """``<out>/per_image.csv``: every row's and seed's per-image metrics in one table (row, seed, image, ...)."""
+    """``<out>/per_image.csv``: every row's and seed's per-image metrics in one table (row, seed, image, ...), to six
+    significant digits."""
     path = out / "per_image.csv"
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
@@ -158,7 +159,8 @@ def write_per_image_table(out: Path, names: list[str], seeds: dict[str, list[int
             for seed in seeds[name]:
                 with open(out / name / f"seed_{seed}" / "per_image.csv", newline="") as g:
                     for r in csv.DictReader(g):
-                        writer.writerow([name, seed, r["image"], *(r.get(k, "") for k in PER_IMAGE_KEYS)])
+                        writer.writerow([name, seed, r["image"], *(f"{float(r[k]):.6g}" if r.get(k) else ""
+                                                                   for k in PER_IMAGE_KEYS)])
     return path
 
 
