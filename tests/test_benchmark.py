@@ -56,6 +56,9 @@ def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
     assert "Table I" in tables and (out / "results.csv").exists()
     assert "abs_rel by region" in tables and "low_texture_tilted_abs_rel" in saved["results"]["baseline"]["0"]
     assert (out / "curves.png").stat().st_size > 0  # every run's validation curve
+    assert len((out / "baseline" / "seed_0" / "per_image.csv").read_text().splitlines()) == 3  # header, 2 images
+    assert "| stereo_normal | 0 | 2 |" in (out / "paired_images.md").read_text()  # paired image by image
+    assert "Image-paired differences" in (out / "tables.md").read_text()
 
     import selfsup_geo.train
 

@@ -15,7 +15,7 @@ data:
   batch_size: 4
   num_train: 2000
   num_val: 64
-  num_test: 200
+  num_test: 1000          # the ablation scores these: 1000 resolve 1.5% of abs_rel between two runs, 200 only 3%
 trainer:
   max_steps: 3000
   val_check_interval: 250

@@ -25,6 +25,7 @@ interrupted ablation continues where it stopped. Extra Hydra overrides after ``-
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
 import json
 import math
@@ -68,7 +69,9 @@ class Budget:
 STANDARD = Budget(steps=600, height=128, width=416, batch_size=4, num_test=200)
 QUICK = Budget(steps=150, height=96, width=320, batch_size=4, num_test=100)
 # conf/experiment/research_cpu.yaml: runs that reach a plateau on two cores.
-RESEARCH = Budget(steps=3000, height=64, width=208, batch_size=4, num_test=200, milestones=(0.6, 0.85),
+# 1000 test images: at two standard errors of the image-paired difference they resolve 1.5% of abs_rel between two
+# runs, 200 resolve 3% (docs/benchmarks.md, "1,000 test images"); scoring them takes about two minutes.
+RESEARCH = Budget(steps=3000, height=64, width=208, batch_size=4, num_test=1000, milestones=(0.6, 0.85),
                   val_every=250, experiment="research_cpu")
 PRESETS = {"standard": STANDARD, "quick": QUICK, "research": RESEARCH}
 
@@ -101,12 +104,30 @@ def mean_over_images(images: list[dict[str, float]]) -> dict[str, float]:
     return {k: sum(m[k] for m in images if k in m) / sum(k in m for m in images) for k in keys}
 
 
-def evaluate_on_test_split(module, datamodule, max_batches: int | None = None) -> dict[str, float]:
-    """Per-image metrics of ``module`` (final weights) on the synthetic test split, averaged over images."""
+# The per-image metrics a run's per_image.csv keeps (what image-paired comparisons read).
+PER_IMAGE_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "normals_net_mean", "normals_from_depth_mean")
+
+
+def write_per_image(path: Path, images: list[dict[str, float]]) -> None:
+    """``path`` (a run's ``per_image.csv``): one row per image, :data:`PER_IMAGE_KEYS`."""
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["image", *PER_IMAGE_KEYS])
+        for i, m in enumerate(images):
+            writer.writerow([i, *(m.get(k, "") for k in PER_IMAGE_KEYS)])
+
+
+def evaluate_on_test_split(module, datamodule, max_batches: int | None = None,
+                           per_image_csv: Path | None = None) -> dict[str, float]:
+    """Per-image metrics of ``module`` (final weights) on the synthetic test split, averaged over images; each
+    image's also into ``per_image_csv`` when given."""
     datamodule.setup("test")
     loader = datamodule.test_dataloader()
     limit = None if max_batches is None else max_batches * loader.batch_size
-    return mean_over_images(per_image_metrics(module, loader, limit))
+    images = per_image_metrics(module, loader, limit)
+    if per_image_csv is not None:
+        write_per_image(per_image_csv, images)
+    return mean_over_images(images)
 
 
 def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str]) -> dict[str, float]:
@@ -126,7 +147,7 @@ def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str
     from ..checkpoint import load_module
 
     module, _ = load_module(run_dir / "checkpoints" / "last.ckpt")
-    metrics = evaluate_on_test_split(module, instantiate(cfg.data))
+    metrics = evaluate_on_test_split(module, instantiate(cfg.data), per_image_csv=run_dir / "per_image.csv")
     metrics.update(train_seconds=train_s, eval_seconds=time.perf_counter() - start - train_s)
     plateau = run_dir / "plateau.json"
     if plateau.exists():
@@ -180,7 +201,31 @@ def ablation(argv: list[str]) -> int:
                   f"({r.get('train_seconds', math.nan):.0f} s)", flush=True)
             write_results(args.out, results, _header(budget, args.overrides), list(args.overrides), args.reference)
     print(write_results(args.out, results, _header(budget, args.overrides), list(args.overrides), args.reference))
+    paired = write_image_paired(args.out, results, args.reference)
+    if paired:
+        print("\n" + paired)
     return 0
+
+
+def write_image_paired(out: Path, results: dict[str, dict[int, dict[str, float]]], reference: str | None) -> str:
+    """``<out>/paired_images.md`` and ``.png``: the runs paired image by image against the reference's of the same
+    seed (:func:`~selfsup_geo.benchmark.rescore.format_image_paired`), for the runs that wrote ``per_image.csv``
+    (those scored since it exists); also appended to ``tables.md``. Empty when there is nothing to pair."""
+    from .rescore import format_image_paired, plot_image_paired
+    from .tables import _baseline_of
+
+    seeds = {name: [s for s in sorted(runs) if (out / name / f"seed_{s}" / "per_image.csv").exists()]
+             for name, runs in results.items()}
+    ref = _baseline_of(results, reference)
+    names = [name for name in results if seeds[name]]
+    if ref is None or not seeds.get(ref) or len(names) < 2:
+        return ""
+    text = format_image_paired(out, names, seeds, ref)
+    (out / "paired_images.md").write_text(text)
+    plot_image_paired(out, names, seeds, ref)
+    with open(out / "tables.md", "a") as f:
+        f.write("\n" + text)
+    return text
 
 
 def _header(budget: Budget, extra: list[str]) -> str:

@@ -29,12 +29,11 @@ import math
 import shutil
 from pathlib import Path
 
-from .ablation import mean_over_images, per_image_metrics
+from .ablation import PER_IMAGE_KEYS, mean_over_images, per_image_metrics, write_per_image
 from .tables import write_results
 
 __all__ = ["image_paired_differences", "load_for_scoring", "rescore", "score_run"]
 
-PER_IMAGE_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "normals_net_mean", "normals_from_depth_mean")
 FALLBACK_LOSS = "tuned_full_research"  # uses every input, so every net of a checkpoint runs
 
 
@@ -86,11 +85,7 @@ def score_run(seed_dir: Path, out_dir: Path, split: str, num: int, num_workers: 
     loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
     images = per_image_metrics(module, loader)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with open(out_dir / "per_image.csv", "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["image", *PER_IMAGE_KEYS])
-        for i, m in enumerate(images):
-            writer.writerow([i, *(m.get(k, "") for k in PER_IMAGE_KEYS)])
+    write_per_image(out_dir / "per_image.csv", images)
     metrics = mean_over_images(images)
     metrics.update(images=len(images))
     curves = seed_dir / "learning_curves.csv"
