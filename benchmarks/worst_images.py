@@ -14,19 +14,13 @@ and both runs' depths. The runs' checkpoints are read from the ``checkpoint`` th
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
 import torch
 
-from selfsup_geo.benchmark.rescore import load_for_scoring
+from selfsup_geo.benchmark.rescore import load_for_scoring, read_per_image
 from selfsup_geo.eval.regions import region_masks
-
-
-def per_image_abs_rel(path: Path) -> list[float]:
-    with open(path, newline="") as f:
-        return [float(r["abs_rel"]) for r in csv.DictReader(f)]
 
 
 def main() -> None:
@@ -45,8 +39,8 @@ def main() -> None:
         parser.error(f"{args.out}: no seed that both {args.row!r} and {args.reference!r} have")
     diffs = None
     for seed in seeds:
-        ref = per_image_abs_rel(args.out / args.reference / f"seed_{seed}" / "per_image.csv")
-        row = per_image_abs_rel(args.out / args.row / f"seed_{seed}" / "per_image.csv")
+        ref = read_per_image(args.out / args.reference / f"seed_{seed}" / "per_image.csv")
+        row = read_per_image(args.out / args.row / f"seed_{seed}" / "per_image.csv")
         d = [(a - b) / len(seeds) for a, b in zip(row, ref)]
         diffs = d if diffs is None else [x + y for x, y in zip(diffs, d)]
     worst = sorted(range(len(diffs)), key=lambda i: diffs[i], reverse=True)[:args.count]

@@ -13,13 +13,17 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CheckpointError", "architecture_mismatch", "load_checkpoint", "load_module"]
+__all__ = ["CheckpointConfigError", "CheckpointError", "architecture_mismatch", "load_checkpoint", "load_module"]
 
 CONFIG_KEY = "selfsup_geo_config"
 
 
 class CheckpointError(ValueError):
     """A checkpoint file that cannot be used: missing, unreadable, not ours, or of another architecture."""
+
+
+class CheckpointConfigError(CheckpointError):
+    """A checkpoint whose stored model or loss config no longer builds (an option renamed or removed since)."""
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -80,7 +84,7 @@ def load_module(path: str | Path, model_config: DictConfig | dict | None = None,
     try:
         module = instantiate(cfg.model, loss=instantiate(cfg.loss))
     except Exception as err:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {str(path)!r}: the stored model config cannot be built "
+        raise CheckpointConfigError(f"checkpoint {str(path)!r}: the stored model config cannot be built "
                               f"({type(err).__name__}: {err})") from None
     problem = architecture_mismatch(module, checkpoint["state_dict"])
     if problem:

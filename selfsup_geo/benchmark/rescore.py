@@ -27,6 +27,7 @@ import csv
 import json
 import math
 import shutil
+import statistics
 from pathlib import Path
 
 from .ablation import PER_IMAGE_KEYS, mean_over_images, per_image_metrics, write_per_image
@@ -43,14 +44,12 @@ def load_for_scoring(checkpoint: Path):
     place, which asks the nets for everything; its weights load strictly as always."""
     from omegaconf import OmegaConf
 
-    from ..checkpoint import CONFIG_KEY, CheckpointError, load_checkpoint, load_module
+    from ..checkpoint import CONFIG_KEY, CheckpointConfigError, load_checkpoint, load_module
     from ..config import CONFIG_DIR
 
     try:
         return load_module(checkpoint)
-    except CheckpointError as err:
-        if "stored model config cannot be built" not in str(err):
-            raise
+    except CheckpointConfigError as err:
         print(f"[rescore] {err}; scoring with loss={FALLBACK_LOSS} in its place (the loss is not used)", flush=True)
     stored = OmegaConf.create(load_checkpoint(checkpoint)[CONFIG_KEY])
     loss = OmegaConf.load(Path(CONFIG_DIR) / "loss" / f"{FALLBACK_LOSS}.yaml")
@@ -112,12 +111,10 @@ def image_paired_differences(row: list[float], reference: list[float]) -> dict[s
     if n < 2:
         raise ValueError(f"need at least two images scored by both runs, got {n}")
     d = [a - b for a, b in pairs]
-    mean = sum(d) / n
-    se = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n)
-    ref_mean = sum(b for _, b in pairs) / n
-    ratios = sorted((a - b) / b for a, b in pairs)
-    median = ratios[n // 2] if n % 2 else 0.5 * (ratios[n // 2 - 1] + ratios[n // 2])
-    return {"mean": mean, "se": se, "relative": mean / ref_mean, "median_relative": median,
+    mean = statistics.fmean(d)
+    return {"mean": mean, "se": statistics.stdev(d) / math.sqrt(n),
+            "relative": mean / statistics.fmean(b for _, b in pairs),
+            "median_relative": statistics.median((a - b) / b for a, b in pairs),
             "better": sum(x < 0 for x in d) / n, "n": n}
 
 
@@ -183,16 +180,14 @@ def plot_image_paired(out: Path, names: list[str], seeds: dict[str, list[int]], 
                             label=f"seed {seed}")
             changes += [100 * (a - b) / b for a, b in pairs]
             mean_changes.append(100 * image_paired_differences(mine, ref)["relative"])
-        lo = min(min(v for v in changes), -100)
         scatter.plot([0.03, 3], [0.03, 3], "k--", lw=0.8)
         scatter.set(xscale="log", yscale="log", xlabel=f"{reference}: {key} per image", ylabel=f"{name}: {key}",
                     title=f"{name} against {reference}, image by image")
         scatter.legend(fontsize=8)
-        hist.hist(changes, bins=80, range=(max(lo, -100), min(max(changes), 200)), color="C7")
-        ordered = sorted(changes)
-        hist.axvline(ordered[len(ordered) // 2], color="C0", label=f"median image {ordered[len(ordered) // 2]:+.1f}%")
-        hist.axvline(sum(mean_changes) / len(mean_changes), color="C3",
-                     label=f"change of the mean {sum(mean_changes) / len(mean_changes):+.1f}%")
+        hist.hist(changes, bins=80, range=(-100, min(max(changes), 200)), color="C7")
+        median, mean_change = statistics.median(changes), statistics.fmean(mean_changes)
+        hist.axvline(median, color="C0", label=f"median image {median:+.1f}%")
+        hist.axvline(mean_change, color="C3", label=f"change of the mean {mean_change:+.1f}%")
         hist.axvline(0, color="k", lw=0.8)
         hist.set(xlabel=f"relative change of {key}, % per image (all seeds)", ylabel="images",
                  title="image by image")
