@@ -19,6 +19,9 @@ num_prev_frames: 1      # previous stereo pairs per sample (t-1 only)
 # with probability p a lead car moves with the camera; adds moving_mask, moving_id, scene_flow to the batch.
 # 0: the static world, samples bit for bit as without the option. Try 0.5 to measure motion handling.
 moving_cars: 0.0
+# Textureless surfaces (docs/data.md, "Textureless surfaces"): the share in [0, 1] of the surfaces (each primitive on
+# its own) painted in one flat colour. 0: the textured world, samples bit for bit as without the option.
+plain_share: 0.0
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
 # job and worker; bit for bit the same tensors. Size: see cache_codec below.

@@ -45,6 +45,7 @@ class SyntheticDataModule(SplitDataModule):
         moving_cars: float = 0.0,
         cache_codec: str = "raw",
         transfer_8bit: bool = False,
+        plain_share: float = 0.0,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -55,7 +56,7 @@ class SyntheticDataModule(SplitDataModule):
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
             "exposure_jitter": exposure_jitter, "cache_dir": cache_dir, "moving_cars": moving_cars,
-            "cache_codec": cache_codec,
+            "cache_codec": cache_codec, "plain_share": plain_share,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, deliver_8bit=transfer_8bit,

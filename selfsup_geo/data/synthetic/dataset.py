@@ -26,6 +26,7 @@ from ...geometry import stereo_transform
 from ..images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
+from .scene import check_plain_share
 from .traffic import check_moving_cars, scene_flow
 from .world import SyntheticWorld
 
@@ -66,6 +67,8 @@ class SyntheticStreetDataset(Dataset):
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
         moving_cars: p in [0, 1]: each driving lane moves, and a lead car moves with the camera, with probability p
             (``traffic``; docs/data.md, "Moving cars"). 0 (default): the static world; > 0 adds the keys below.
+        plain_share: share in [0, 1] of the surfaces painted in one flat colour, no texture (``scene.paint_plain``;
+            docs/data.md, "Textureless surfaces"). 0 (default): the textured world.
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
@@ -106,6 +109,7 @@ class SyntheticStreetDataset(Dataset):
         moving_cars: float = 0.0,
         cache_codec: str = "raw",
         deliver_8bit: bool = False,
+        plain_share: float = 0.0,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -124,6 +128,7 @@ class SyntheticStreetDataset(Dataset):
         if self.exposure_jitter >= 1:
             raise ValueError(f"exposure_jitter must be below 1, got {exposure_jitter!r}")
         self.moving_cars = check_moving_cars(moving_cars)
+        self.plain_share = check_plain_share(plain_share)
         self.K = kitti_intrinsics(self.height, self.width)
         self.T_stereo = stereo_transform(BASELINE)[0].double().numpy()
         if cache_dir is not None and not isinstance(cache_dir, (str, os.PathLike)):
@@ -133,6 +138,8 @@ class SyntheticStreetDataset(Dataset):
             "seed": self.seed, "frames_per_scene": self.frames_per_scene, "num_prev_frames": self.num_prev_frames,
             "sensor_effects": self.sensor_effects, "noise_std": self.noise_std,
             "exposure_jitter": self.exposure_jitter, "moving_cars": self.moving_cars,
+            # Only when set: the textured world's cache entries keep their key.
+            **({"plain_share": self.plain_share} if self.plain_share > 0 else {}),
         }  # fmt: skip
         self.cache_codec = check_codec(cache_codec)
         self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION, self.cache_codec)
@@ -156,7 +163,8 @@ class SyntheticStreetDataset(Dataset):
 
     def world(self, index: int) -> SyntheticWorld:
         """The stretch of street that sample ``index`` sees (for extra renders, e.g. the right view's depth)."""
-        return SyntheticWorld.for_frames(self.scene_key(index), self.frames(index), self.moving_cars)
+        return SyntheticWorld.for_frames(self.scene_key(index), self.frames(index), self.moving_cars,
+                                         self.plain_share)
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         index = self._check(index)

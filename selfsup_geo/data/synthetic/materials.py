@@ -217,6 +217,12 @@ def foliage(h: Hits) -> ShaderGen:
     return h.p.rgb(0) * a
 
 
+def plain(h: Hits) -> ShaderGen:
+    """One flat colour (colour A): a textureless surface (``scene.paint_plain``)."""
+    return h.p.rgb(0) * np.ones(len(h.fp), np.float32)
+    yield
+
+
 SHADER_GENERATORS: dict[int, Callable[[Hits], ShaderGen]] = {
     S.ROAD: road,
     S.PAVEMENT: pavement,
@@ -227,6 +233,7 @@ SHADER_GENERATORS: dict[int, Callable[[Hits], ShaderGen]] = {
     S.BARK: _grain(0.8, 0.3, 3),
     S.FOLIAGE: foliage,
     S.STONE: _grain(0.6, 0.6, 4),
+    S.PLAIN: plain,
 }
 FACADE_GENERATORS = tuple(_facade(style) for style in range(FACADE_STYLES))
 

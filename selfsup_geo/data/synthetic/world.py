@@ -13,6 +13,7 @@ from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits
 from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
 from .render import _CLOUD, _HORIZON, _ZENITH, Rendering
 from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
+from .scene import check_plain_share, paint_plain
 from .textures import Fbm
 from .traffic import Traffic, build_traffic, check_moving_cars
 
@@ -54,7 +55,9 @@ class SyntheticWorld:
     The street is endless: stretches of the same key agree wherever they overlap (blocks are generated
     independently). ``camera_pose(frame)`` follows the scene's ego drive; ``z_range=None`` covers ``frames`` (None:
     frame 0). ``moving_cars`` > 0 adds traffic (``traffic``, docs/data.md "Moving cars") for the views at ``frames``:
-    the world holds the cars at frame 0, ``at(frame)`` moves them; 0 (default) is the static world.
+    the world holds the cars at frame 0, ``at(frame)`` moves them; 0 (default) is the static world. ``plain_share``
+    > 0 paints that share of the surfaces in one flat colour (``scene.paint_plain``, docs/data.md "Textureless
+    surfaces"); 0 (default) is the textured world.
 
     Example:
         >>> from selfsup_geo.data.synthetic import SyntheticWorld, kitti_intrinsics
@@ -70,11 +73,13 @@ class SyntheticWorld:
         z_range: tuple[float, float] | None = None,
         moving_cars: float = 0.0,
         frames: Iterable[float] | None = None,
+        plain_share: float = 0.0,
     ) -> None:
         self.key = (key,) if isinstance(key, int) else tuple(int(k) for k in key)
         if any(k < 0 for k in self.key):
             raise ValueError(f"key must hold non-negative integers, got {self.key}")
         self.moving_cars = check_moving_cars(moving_cars)
+        self.plain_share = check_plain_share(plain_share)
         self.frames = [0.0] if frames is None else [float(f) for f in frames]
         if not self.frames:
             raise ValueError("frames must name at least one frame, got none")
@@ -101,16 +106,17 @@ class SyntheticWorld:
             cars, self.traffic = build_traffic(self.layout, self.key, self.moving_cars, self.primitives, road_cars,
                                                blocks, self.frames)  # fmt: skip
             self.primitives = Primitives.concat([self.primitives, cars])
+        self.primitives = paint_plain(self.primitives, self.plain_share)
         self._reference = self.primitives
 
     @classmethod
     def for_frames(
-        cls, key: int | Sequence[int], frames: Iterable[float], moving_cars: float = 0.0
+        cls, key: int | Sequence[int], frames: Iterable[float], moving_cars: float = 0.0, plain_share: float = 0.0
     ) -> SyntheticWorld:
         """The stretch seen from the cameras at ``frames`` of the drive (from just behind to VIEW_DISTANCE ahead)."""
         key = (key,) if isinstance(key, int) else tuple(key)
         frames = list(frames)
-        return cls(key, cls.z_range_for(StreetLayout.sample(key), frames), moving_cars, frames)
+        return cls(key, cls.z_range_for(StreetLayout.sample(key), frames), moving_cars, frames, plain_share)
 
     def at(self, frame: float) -> SyntheticWorld:
         """The world at ``frame`` of the drive: every moving car (``traffic``) where it is then; ``self`` for a static
