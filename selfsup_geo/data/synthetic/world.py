@@ -12,8 +12,16 @@ import numpy as np
 from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits, Params, mix, shade_groups
 from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
 from .render import _CLOUD, _HORIZON, _ZENITH, Rendering
-from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
-from .scene import check_plain_share, paint_plain
+from .scene import (
+    BLOCK_LENGTH,
+    FACADE,
+    NUM_MATERIALS,
+    StreetLayout,
+    check_plain_share,
+    generate_block,
+    paint_plain,
+    street_base,
+)
 from .textures import Fbm
 from .traffic import Traffic, build_traffic, check_moving_cars
 
