@@ -6,6 +6,7 @@ they were trained; the weights are then loaded strictly. Every failure names the
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -13,9 +14,19 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CheckpointConfigError", "CheckpointError", "architecture_mismatch", "load_checkpoint", "load_module"]
+__all__ = ["CheckpointConfigError", "CheckpointError", "architecture_mismatch", "load_checkpoint", "load_module",
+           "migrate_loss_config"]
 
 CONFIG_KEY = "selfsup_geo_config"
+
+# Loss options renamed since a checkpoint may have been written: (term, old option) -> its value as new options.
+# The loss is not part of the weights, so a checkpoint whose stored loss spells an option its old way loads as
+# if it had been trained with the new spelling (the same term: only the name changed).
+RENAMED_LOSS_OPTIONS = {
+    # 2026-12-18: L_DN's single fixed plane became a list of plane hypotheses (docs/losses.md, "Two plane hypotheses").
+    ("depth_normal", "fronto_parallel_alternative"):
+        lambda on: {"plane_alternatives": ["fronto_parallel"] if on else []},
+}
 
 
 class CheckpointError(ValueError):
@@ -59,6 +70,24 @@ def architecture_mismatch(module: torch.nn.Module, state_dict: dict[str, torch.T
     return "; ".join(parts)
 
 
+def migrate_loss_config(loss: DictConfig | dict) -> tuple[DictConfig, list[str]]:
+    """``loss`` (a stored ``loss`` config) with the options of :data:`RENAMED_LOSS_OPTIONS` spelled the new way, and
+    one line per option changed (empty when none was)."""
+    cfg = OmegaConf.create(OmegaConf.to_container(OmegaConf.create(loss), resolve=True))
+    changed = []
+    for name, term in (cfg.get("terms") or {}).items():
+        for (term_name, old), new in RENAMED_LOSS_OPTIONS.items():
+            if name == term_name and term is not None and old in term:
+                value = term.pop(old)
+                replacement = new(value)
+                if any(k in term for k in replacement):
+                    raise CheckpointConfigError(f"loss term {name!r} has both the old option {old!r} and its new "
+                                                f"form {sorted(replacement)}; keep one")
+                term.update(replacement)
+                changed.append(f"loss.terms.{name}.{old}={value} read as {replacement}")
+    return cfg, changed
+
+
 def load_module(path: str | Path, model_config: DictConfig | dict | None = None, device: str | torch.device = "cpu"):
     """Rebuild the module a checkpoint was trained with and load its weights (eval mode).
 
@@ -81,6 +110,14 @@ def load_module(path: str | Path, model_config: DictConfig | dict | None = None,
     for key in ("model", "loss"):
         if cfg.get(key) is None:
             raise CheckpointError(f"checkpoint {str(path)!r}: its config has no '{key}' section")
+    if model_config is None:  # a stored loss from before an option's rename builds as the renamed one
+        try:
+            loss_cfg, changed = migrate_loss_config(cfg.loss)
+        except CheckpointConfigError as err:
+            raise CheckpointConfigError(f"checkpoint {str(path)!r}: {err}") from None
+        if changed:
+            cfg.loss = loss_cfg
+            warnings.warn(f"checkpoint {str(path)!r}: " + "; ".join(changed), stacklevel=2)
     try:
         module = instantiate(cfg.model, loss=instantiate(cfg.loss))
     except Exception as err:  # noqa: BLE001
