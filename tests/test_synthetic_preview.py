@@ -27,6 +27,20 @@ def test_preview_rejects_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--preview", str(tmp_path / "x.png"), "--n", "0"])
     assert "--n" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--preview", str(tmp_path / "x.png"), "--plain-share", "2"])
+    assert "plain_share must be a number in [0, 1]" in capsys.readouterr().err
+
+
+def test_plain_share_flattens_the_contact_sheet(tmp_path):
+    sheets = []
+    for share in ("0", "1"):
+        out = tmp_path / f"sheet_{share}.png"
+        main(["--preview", str(out), "--n", "1", "--height", "32", "--width", "104", "--clean", "--plain-share", share])
+        sheets.append(cv2.imread(str(out)).astype(np.float64))
+    textured, plain = sheets
+    assert np.array_equal(textured[:, 104:], plain[:, 104:])  # the same geometry: depth and normals
+    assert np.abs(np.diff(plain[:, :104], axis=1)).mean() < np.abs(np.diff(textured[:, :104], axis=1)).mean()
 
 
 def test_colourise_depth_paints_sky_black():

@@ -53,11 +53,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--split", choices=sorted(SPLITS), default="train")
     parser.add_argument("--start", type=int, default=0, help="first sample index")
     parser.add_argument("--clean", action="store_true", help="no sensor noise / exposure changes")
+    parser.add_argument("--plain-share", type=float, default=0.0,
+                        help="share of the surfaces in one flat colour (docs/data.md, 'Textureless surfaces')")
     args = parser.parse_args(argv)
     if args.n <= 0:
         parser.error(f"--n must be positive, got {args.n}")
-    ds = SyntheticStreetDataset(args.split, args.start + args.n, args.height, args.width, args.seed,
-                                sensor_effects=not args.clean)  # fmt: skip
+    try:
+        ds = SyntheticStreetDataset(args.split, args.start + args.n, args.height, args.width, args.seed,
+                                    sensor_effects=not args.clean, plain_share=args.plain_share)  # fmt: skip
+    except ValueError as err:
+        parser.error(str(err))
     sheet = contact_sheet(ds, range(args.start, args.start + args.n))
     args.preview.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(args.preview), sheet[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9]):
