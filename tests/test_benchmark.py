@@ -2,6 +2,8 @@
 
 import json
 
+from omegaconf import OmegaConf
+
 from selfsup_geo.benchmark import QUICK, RESEARCH, Budget, format_tables, main, run_overrides
 
 
@@ -79,6 +81,29 @@ def test_the_research_preset_is_the_experiment_config_with_two_lr_drops():
     cfg = compose(["paths.output_dir=/tmp/r", *overrides])
     assert (cfg.data.height, cfg.data.width, cfg.trainer.max_steps) == (64, 208, 3000)
     assert list(cfg.model.scheduler.milestones) == [1800, 2550]
+
+
+def test_the_long_research_preset_doubles_the_schedule_and_keeps_the_rest():
+    """``--preset research_long`` and ``experiment=research_cpu_long`` give the same run: 6000 steps, the lr drops
+    at the same fractions, everything else the research preset's."""
+    from selfsup_geo.benchmark import PRESETS, RESEARCH_LONG
+    from selfsup_geo.config import compose
+
+    assert PRESETS["research_long"] is RESEARCH_LONG
+    overrides = RESEARCH_LONG.overrides()
+    assert overrides[0] == "experiment=research_cpu_long" and "model.scheduler.milestones=[3600,5100]" in overrides
+    by_preset = compose(["paths.output_dir=/tmp/r", *overrides])
+    by_experiment = compose(["paths.output_dir=/tmp/r", "experiment=research_cpu_long"])
+    short = compose(["paths.output_dir=/tmp/r", *RESEARCH.overrides()])
+    for cfg in (by_preset, by_experiment):
+        assert cfg.trainer.max_steps == 6000 and list(cfg.model.scheduler.milestones) == [3600, 5100]
+        for key in ("data", "model.depth_net", "model.normal_net", "model.optimizer"):
+            assert OmegaConf.select(cfg, key) == OmegaConf.select(short, key), key
+        assert cfg.trainer.val_check_interval == short.trainer.val_check_interval == 250
+    # its full-model row, one config away: the fronto-parallel alternative with L_DN at 1
+    ldn1 = compose(["loss=tuned_full_research_fronto_alternative_ldn1"]).loss
+    assert ldn1 == compose(["loss=tuned_full_research_fronto_alternative", "loss.terms.depth_normal.weight=1"]).loss
+    assert ldn1.terms.depth_normal.weight == 1.0 and list(ldn1.terms.depth_normal.plane_alternatives) == ["fronto_parallel"]
 
 
 def test_labels_name_the_prior_a_config_uses():

@@ -4,8 +4,19 @@
 :mod:`.tables` writes the report.
 """
 
-from .ablation import LOSSES, PRESETS, QUICK, RESEARCH, STANDARD, Budget, ablation, main, run_overrides
+from .ablation import (
+    LOSSES,
+    PRESETS,
+    QUICK,
+    RESEARCH,
+    RESEARCH_LONG,
+    STANDARD,
+    Budget,
+    ablation,
+    main,
+    run_overrides,
+)
 from .tables import LOSS_LABELS, format_tables, write_results
 
-__all__ = ["LOSSES", "LOSS_LABELS", "PRESETS", "QUICK", "RESEARCH", "STANDARD", "Budget", "ablation",
+__all__ = ["LOSSES", "LOSS_LABELS", "PRESETS", "QUICK", "RESEARCH", "RESEARCH_LONG", "STANDARD", "Budget", "ablation",
            "format_tables", "main", "run_overrides", "write_results"]

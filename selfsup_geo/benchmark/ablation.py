@@ -11,6 +11,8 @@ paired differences (same seed = same initialisation and data order) against the 
     python -m selfsup_geo.benchmark ablation --quick         # a few minutes per run
     python -m selfsup_geo.benchmark ablation --preset research --losses baseline full supervised true_normals \
         photometric_only                                     # the converging preset (experiment=research_cpu), bounds
+    python -m selfsup_geo.benchmark ablation --preset research_long --losses tuned_baseline_research \
+        tuned_full_research_fronto_alternative_ldn1          # twice the schedule: where the full model leads
     python -m selfsup_geo.benchmark ablation --steps 300 --size 96x320 --seeds 0 1 2 -- data.num_test=100
 
 Any loss config can be a row (``--losses``): the bounds ``supervised``, ``true_normals`` and ``photometric_only``,
@@ -73,7 +75,10 @@ QUICK = Budget(steps=150, height=96, width=320, batch_size=4, num_test=100)
 # runs, 200 resolve 3% (docs/benchmarks.md, "1,000 test images"); scoring them takes about two minutes.
 RESEARCH = Budget(steps=3000, height=64, width=208, batch_size=4, num_test=1000, milestones=(0.6, 0.85),
                   val_every=250, experiment="research_cpu")
-PRESETS = {"standard": STANDARD, "quick": QUICK, "research": RESEARCH}
+# conf/experiment/research_cpu_long.yaml: twice the schedule, where the full model's lead over the baseline grows
+# from 1.4-3.1% to 8.6% (docs/benchmarks.md, "Twice the schedule"); about 50 minutes a full-model run on two cores.
+RESEARCH_LONG = RESEARCH.replace(steps=6000, experiment="research_cpu_long")
+PRESETS = {"standard": STANDARD, "quick": QUICK, "research": RESEARCH, "research_long": RESEARCH_LONG}
 
 
 def run_overrides(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str]) -> list[str]:
@@ -160,7 +165,8 @@ def ablation(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m selfsup_geo.benchmark ablation", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PRESETS), default="standard",
-                        help=f"budget: standard {STANDARD}; quick {QUICK}; research {RESEARCH}")
+                        help=f"budget: standard {STANDARD}; quick {QUICK}; research {RESEARCH}; research_long: "
+                             "research at 6000 steps (experiment=research_cpu_long)")
     parser.add_argument("--quick", action="store_true", help="the same as --preset quick")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--losses", nargs="+", default=list(LOSSES), help="loss configs (conf/loss/*.yaml)")
