@@ -12,7 +12,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from torch.utils.data import DataLoader
 
-from selfsup_geo.data import SyntheticDataModule, SyntheticStreetDataset
+from selfsup_geo.data import SyntheticDataModule, SyntheticStreetDataset, SyntheticWorld
 
 H, W = 64, 208
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,6 +159,18 @@ def test_bad_arguments_name_the_argument(kwargs, name):
     args = {"split": "train", "num_samples": 2, "height": H, "width": W, **kwargs}
     with pytest.raises(ValueError, match=name):
         SyntheticStreetDataset(**args)
+
+
+@pytest.mark.parametrize("option", ["moving_cars", "plain_share"])
+@pytest.mark.parametrize("value", [-0.1, 1.5, "0.5", True, None, float("nan")])
+def test_bad_share_options_name_the_key(option, value):
+    """The world's two probabilities (moving cars, plain surfaces): the dataset and the world name the key and
+    the value."""
+    with pytest.raises(ValueError, match=option) as err:
+        SyntheticStreetDataset("train", 2, H, W, **{option: value})
+    assert repr(value) in str(err.value)
+    with pytest.raises(ValueError, match=option):
+        SyntheticWorld(0, **{option: value})
 
 
 def test_index_out_of_range():

@@ -229,15 +229,6 @@ def test_cache_keys_on_the_option_and_stores_the_new_arrays(tmp_path):
         assert_same(static[i], expected_static)
 
 
-@pytest.mark.parametrize("value", [-0.1, 1.5, "0.5", True, None, float("nan")])
-def test_bad_moving_cars_names_the_key(value):
-    with pytest.raises(ValueError, match="moving_cars") as err:
-        SyntheticStreetDataset("train", 2, H, W, moving_cars=value)
-    assert repr(value) in str(err.value)
-    with pytest.raises(ValueError, match="moving_cars"):
-        SyntheticWorld(0, moving_cars=value)
-
-
 def test_config_and_datamodule():
     cfg = OmegaConf.load(ROOT / "conf" / "data" / "synthetic.yaml")
     assert cfg.moving_cars == 0.0  # off by default

@@ -4,7 +4,6 @@ every view and stretch, a larger share only adding to them, the option off givin
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -94,15 +93,6 @@ def test_dataset_option_more_low_texture_and_its_own_cache_key(tmp_path):
         assert np.array_equal(plain[2][key].numpy(), textured[2][key].numpy()), key
     again = SyntheticStreetDataset("test", 6, H, W, plain_share=0.5, cache_dir=tmp_path)
     assert np.array_equal(again[2]["image"].numpy(), plain[2]["image"].numpy())  # read back from the cache
-
-
-@pytest.mark.parametrize("value", [-0.1, 1.5, "0.5", True, None, float("nan")])
-def test_bad_plain_share_names_the_key(value):
-    with pytest.raises(ValueError, match="plain_share") as err:
-        SyntheticStreetDataset("train", 2, H, W, plain_share=value)
-    assert repr(value) in str(err.value)
-    with pytest.raises(ValueError, match="plain_share"):
-        SyntheticWorld(0, plain_share=value)
 
 
 def test_config_and_datamodule():
