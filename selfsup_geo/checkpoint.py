@@ -122,7 +122,7 @@ def load_module(path: str | Path, model_config: DictConfig | dict | None = None,
         module = instantiate(cfg.model, loss=instantiate(cfg.loss))
     except Exception as err:  # noqa: BLE001
         raise CheckpointConfigError(f"checkpoint {str(path)!r}: the stored model config cannot be built "
-                              f"({type(err).__name__}: {err})") from None
+                                    f"({type(err).__name__}: {err})") from None
     problem = architecture_mismatch(module, checkpoint["state_dict"])
     if problem:
         raise CheckpointError(f"checkpoint {str(path)!r} does not fit the model it is loaded into "

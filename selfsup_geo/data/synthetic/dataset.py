@@ -26,7 +26,7 @@ from ...geometry import stereo_transform
 from ..images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
-from .scene import check_plain_share
+from .plain import check_plain_share
 from .traffic import check_moving_cars, scene_flow
 from .world import SyntheticWorld
 
@@ -67,7 +67,7 @@ class SyntheticStreetDataset(Dataset):
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
         moving_cars: p in [0, 1]: each driving lane moves, and a lead car moves with the camera, with probability p
             (``traffic``; docs/data.md, "Moving cars"). 0 (default): the static world; > 0 adds the keys below.
-        plain_share: share in [0, 1] of the surfaces painted in one flat colour, no texture (``scene.paint_plain``;
+        plain_share: share in [0, 1] of the surfaces painted in one flat colour, no texture (``plain.paint_plain``;
             docs/data.md, "Textureless surfaces"). 0 (default): the textured world.
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)

@@ -218,7 +218,7 @@ def foliage(h: Hits) -> ShaderGen:
 
 
 def plain(h: Hits) -> ShaderGen:
-    """One flat colour (colour A): a textureless surface (``scene.paint_plain``)."""
+    """One flat colour (colour A): a textureless surface (``plain.paint_plain``)."""
     return h.p.rgb(0) * np.ones(len(h.fp), np.float32)
     yield
 

@@ -15,7 +15,6 @@ import numpy as np
 
 from .camera import Trajectory
 from .raycast import BOX, CYLINDER, PLANE, SPHERE, Primitives
-from .textures import hash2
 
 BLOCK_LENGTH = 12.0  # m of street per block
 _BLOCK_OFFSET = 1 << 20  # keeps block numbers non-negative for SeedSequence
@@ -23,7 +22,7 @@ _ENDLESS = 1e5  # m, half length of the pavements
 _DEG = math.pi / 180.0
 
 # Materials (shaders in ``materials``) and the layout of their parameter vector.
-# PLAIN is no material a block draws: ``paint_plain`` gives it to a share of the surfaces (one flat colour).
+# PLAIN is no material a block draws: ``plain.paint_plain`` gives it to a share of the surfaces (one flat colour).
 ROAD, PAVEMENT, FACADE, CAR, CABIN, METAL, SIGN, BARK, FOLIAGE, STONE, PLAIN = range(11)
 NUM_MATERIALS = 11
 NUM_PARAMS = 13  # [0:3] colour A, [3:6] colour B, [6] texture seed, [7:13] material-specific scalars
@@ -151,32 +150,6 @@ def _jitter(rng: np.random.Generator, colour: np.ndarray, amount: float = 0.06) 
     # np.minimum / np.maximum: the values of np.clip without its Python-level overhead (a scene makes hundreds).
     low, high = 1 - amount, 1 + amount  # rng.uniform(low, high, 3), as in ``_uniform``
     return np.minimum(np.maximum(colour * (low + (high - low) * rng.random(3)), 0.0), 1.0)
-
-
-def check_plain_share(value) -> float:
-    """``plain_share`` as a float in [0, 1]; a ValueError naming it otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not 0.0 <= value <= 1.0:
-        raise ValueError(f"plain_share must be a number in [0, 1] (a share of the surfaces), got {value!r}")
-    return float(value)
-
-
-def paint_plain(prims: Primitives, share: float) -> Primitives:
-    """``prims`` with a ``share`` of them (each primitive on its own) given the PLAIN material: their colour A
-    everywhere, no texture. Lit, a plain plane is one colour and a plain box one colour per face: the textureless
-    surfaces on which photometric matching is ambiguous (docs/data.md, "Textureless surfaces").
-
-    A primitive is plain when a hash of its texture seed falls below ``share``: the same primitive is plain in
-    every view, every stretch of its street and every ``share`` above it (a larger share only adds surfaces).
-    """
-    share = check_plain_share(share)
-    if share == 0.0:
-        return prims
-    draw = hash2(prims.params[:, 6].astype(np.int64), np.zeros(len(prims), np.int64), _PLAIN_SALT)
-    material = np.where(draw < share, PLAIN, prims.material)
-    return Primitives(prims.kind, prims.center, prims.half, prims.yaw, material, prims.params)
-
-
-_PLAIN_SALT = 0x51A1  # the plain draw hashes (texture seed, 0) under a seed of its own
 
 
 def street_base(layout: StreetLayout) -> Primitives:

@@ -10,18 +10,10 @@ from typing import NamedTuple
 import numpy as np
 
 from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits, Params, mix, shade_groups
+from .plain import check_plain_share, paint_plain
 from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
 from .render import _CLOUD, _HORIZON, _ZENITH, Rendering
-from .scene import (
-    BLOCK_LENGTH,
-    FACADE,
-    NUM_MATERIALS,
-    StreetLayout,
-    check_plain_share,
-    generate_block,
-    paint_plain,
-    street_base,
-)
+from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
 from .textures import Fbm
 from .traffic import Traffic, build_traffic, check_moving_cars
 
@@ -64,7 +56,7 @@ class SyntheticWorld:
     independently). ``camera_pose(frame)`` follows the scene's ego drive; ``z_range=None`` covers ``frames`` (None:
     frame 0). ``moving_cars`` > 0 adds traffic (``traffic``, docs/data.md "Moving cars") for the views at ``frames``:
     the world holds the cars at frame 0, ``at(frame)`` moves them; 0 (default) is the static world. ``plain_share``
-    > 0 paints that share of the surfaces in one flat colour (``scene.paint_plain``, docs/data.md "Textureless
+    > 0 paints that share of the surfaces in one flat colour (``plain.paint_plain``, docs/data.md "Textureless
     surfaces"); 0 (default) is the textured world.
 
     Example:
