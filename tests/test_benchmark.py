@@ -12,6 +12,7 @@ def test_runs_differ_only_in_loss_and_seed(tmp_path):
     b = run_overrides("full", 1, QUICK, tmp_path / "b", ["data.num_workers=0"])
     differing = {x.split("=")[0] for x in set(a) ^ set(b)}
     assert differing == {"loss", "seed", "paths.output_dir"}
+    assert "ckpt_path=last" in a  # an interrupted run continues from its last.ckpt
     assert "test=false" in a and f"trainer.max_steps={QUICK.steps}" in a
 
 
@@ -70,6 +71,29 @@ def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setattr(selfsup_geo.train, "train", no_training)
     assert main(args) == 0
     assert Budget(1, 32, 96, 4, 2).overrides()[0] == "trainer.max_steps=1"
+
+
+def test_an_interrupted_ablation_run_continues_from_its_last_checkpoint(tmp_path):
+    import torch
+
+    out = tmp_path / "ablation"
+    common = ["--size", "32x96", "--num-test", "2", "--seeds", "0", "--losses", "baseline", "--out", str(out), "--",
+              "data.num_workers=0", "data.num_train=4", "data.num_val=2", "data.batch_size=2", "logger=none"]
+    assert main(["ablation", "--steps", "1", *common]) == 0
+    run = out / "baseline" / "seed_0"
+    assert json.loads((run / "test_metrics.json").read_text())["resumed_from_step"] == 0
+    # Interrupted at step 1 of 2: the checkpoint is there, the run's result is not. A marker in the checkpoint's
+    # learning-curve history shows whether the second invocation continued from it or started afresh.
+    (run / "test_metrics.json").unlink()
+    ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)
+    (key,) = [k for k in ckpt["callbacks"] if k.startswith("LearningCurves")]
+    history = ckpt["callbacks"][key]["history"]
+    history.insert(0, dict(history[0], step=-7.0))
+    torch.save(ckpt, run / "checkpoints" / "last.ckpt")
+    assert main(["ablation", "--steps", "2", *common]) == 0
+    assert json.loads((run / "test_metrics.json").read_text())["resumed_from_step"] == 1
+    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 2
+    assert (run / "learning_curves.csv").read_text().splitlines()[1].startswith("-7.0,")
 
 
 def test_the_research_preset_is_the_experiment_config_with_two_lr_drops():

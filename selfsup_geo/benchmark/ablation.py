@@ -82,8 +82,12 @@ PRESETS = {"standard": STANDARD, "quick": QUICK, "research": RESEARCH, "research
 
 
 def run_overrides(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str]) -> list[str]:
-    """The Hydra overrides of one run: the loss and seed vary, nothing else does (data.seed stays fixed)."""
-    return [f"loss={loss}", f"seed={seed}", f"paths.output_dir={run_dir}", *budget.overrides(),
+    """The Hydra overrides of one run: the loss and seed vary, nothing else does (data.seed stays fixed).
+
+    ``ckpt_path=last``: a run an interrupted ablation left unfinished continues from its ``last.ckpt`` (the same
+    steps, data order and RNG states), a fresh one starts from scratch.
+    """
+    return [f"loss={loss}", f"seed={seed}", f"paths.output_dir={run_dir}", "ckpt_path=last", *budget.overrides(),
             "validate_untrained=false", "test=false", "callbacks.progress_bar=null",
             "callbacks.model_summary=null", *extra]
 
@@ -136,7 +140,10 @@ def evaluate_on_test_split(module, datamodule, max_batches: int | None = None,
 
 
 def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str]) -> dict[str, float]:
-    """Train one configuration and evaluate its final weights; cached in ``run_dir/test_metrics.json``."""
+    """Train one configuration and evaluate its final weights; cached in ``run_dir/test_metrics.json``.
+
+    A run an interrupted ablation left without its ``test_metrics.json`` continues from its ``last.ckpt``.
+    """
     result_file = run_dir / "test_metrics.json"
     if result_file.exists():
         return json.loads(result_file.read_text())
@@ -145,15 +152,20 @@ def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str
     from ..config import compose
     from ..train import train
 
+    from ..checkpoint import load_checkpoint, load_module
+
     cfg = compose(run_overrides(loss, seed, budget, run_dir, extra))
+    last = run_dir / "checkpoints" / "last.ckpt"
+    resumed_from = int(load_checkpoint(last).get("global_step", 0)) if last.exists() else 0
     start = time.perf_counter()
     train(cfg)
     train_s = time.perf_counter() - start
-    from ..checkpoint import load_module
 
     module, _ = load_module(run_dir / "checkpoints" / "last.ckpt")
     metrics = evaluate_on_test_split(module, instantiate(cfg.data), per_image_csv=run_dir / "per_image.csv")
-    metrics.update(train_seconds=train_s, eval_seconds=time.perf_counter() - start - train_s)
+    # train_seconds: this invocation's; a resumed run's earlier steps (resumed_from_step of them) are not in it.
+    metrics.update(train_seconds=train_s, eval_seconds=time.perf_counter() - start - train_s,
+                   resumed_from_step=resumed_from)
     plateau = run_dir / "plateau.json"
     if plateau.exists():
         metrics["val_last_quarter_improvement"] = json.loads(plateau.read_text())["last_quarter_improvement"]
