@@ -28,6 +28,8 @@ def _run(script: str, *args: str) -> str:
     ("bench_kernels.py", ["--size", "32x96", "--batch", "1", "--repeats", "1"], "4-level loss"),
     ("bench_loss.py", ["--size", "32x96", "--batch", "1", "--repeats", "1"], "toolkit / reference"),
     ("prior_at_truth.py", ["--batches", "1", "--size", "32x96", "--losses", "full"], "normal_direction"),
+    ("photometric_stiffness.py", ["--batches", "1", "--size", "32x96", "--factors", "0.9"],
+     "low-texture rise / textured rise"),
     ("overfit_one_batch.py", ["--steps", "1", "--", "data.height=32", "data.width=96"], "photometric  abs_rel"),
     ("loss_breakdown.py", ["--repeats", "1", "--size", "32x96", "--", *SMALL], "in no one term"),
     ("bench_sampling.py", ["--repeats", "1", "--sizes", "32x96"], "stacked / separate"),
