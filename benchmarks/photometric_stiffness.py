@@ -20,11 +20,10 @@ from pathlib import Path
 
 import torch
 from hydra.utils import instantiate
+from prior_at_truth import truth_predictions
 
 from selfsup_geo.config import compose
 from selfsup_geo.eval.regions import region_masks
-
-from prior_at_truth import truth_predictions
 
 REGIONS = ("low_texture", "textured")
 

@@ -76,7 +76,7 @@ QUICK = Budget(steps=150, height=96, width=320, batch_size=4, num_test=100)
 RESEARCH = Budget(steps=3000, height=64, width=208, batch_size=4, num_test=1000, milestones=(0.6, 0.85),
                   val_every=250, experiment="research_cpu")
 # conf/experiment/research_cpu_long.yaml: twice the schedule, where the full model's lead over the baseline grows
-# from 0-3% to 6.5-8.6% (seeds 0-1; docs/benchmarks.md, "Twice the schedule"); about an hour a full-model run.
+# from 0-3% to 5.9-8.6% (seeds 0-2; docs/benchmarks.md, "Twice the schedule"); about an hour a full-model run.
 RESEARCH_LONG = RESEARCH.replace(steps=6000, experiment="research_cpu_long")
 PRESETS = {"standard": STANDARD, "quick": QUICK, "research": RESEARCH, "research_long": RESEARCH_LONG}
 
@@ -149,10 +149,9 @@ def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str
         return json.loads(result_file.read_text())
     from hydra.utils import instantiate
 
+    from ..checkpoint import load_checkpoint, load_module
     from ..config import compose
     from ..train import train
-
-    from ..checkpoint import load_checkpoint, load_module
 
     cfg = compose(run_overrides(loss, seed, budget, run_dir, extra))
     last = run_dir / "checkpoints" / "last.ckpt"
