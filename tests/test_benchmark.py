@@ -55,6 +55,7 @@ def test_tiny_ablation_runs_and_resumes(tmp_path, monkeypatch):
     assert set(saved["results"]) == {"baseline", "stereo_normal"}
     assert "normals_net_mean" in saved["results"]["stereo_normal"]["0"]
     assert "normals_net_mean" not in saved["results"]["baseline"]["0"]
+    assert saved["results"]["baseline"]["0"]["images"] == 2  # what the means are over
     tables = (out / "tables.md").read_text()
     assert "Table I" in tables and (out / "results.csv").exists()
     assert "abs_rel by region" in tables and "low_texture_tilted_abs_rel" in saved["results"]["baseline"]["0"]
@@ -180,3 +181,29 @@ def test_tabulate_names_what_is_missing(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["tabulate", "--out", str(tmp_path / "o"), "--run", f"x={tmp_path / 'nothing'}"])
     assert "no seed_<k>/test_metrics.json under" in capsys.readouterr().err
+
+
+def test_tabulate_warns_when_rows_were_scored_on_different_test_images(tmp_path, capsys):
+    metrics = {"abs_rel": 0.2, "sq_rel": 1.0, "rmse": 5.0, "rmse_log": 0.2, "a1": 0.8, "a2": 0.9, "a3": 0.95}
+    short = tmp_path / "a" / "baseline" / "seed_0"  # an older run: scored on its config's 200 test images
+    short.mkdir(parents=True)
+    (short / "test_metrics.json").write_text(json.dumps(metrics))
+    (short / "config_resolved.yaml").write_text("data:\n  num_test: 200\n")
+    long = tmp_path / "b" / "full" / "seed_0"  # scored on 1000 (its per_image.csv says)
+    long.mkdir(parents=True)
+    (long / "test_metrics.json").write_text(json.dumps(dict(metrics, abs_rel=0.18)))
+    (long / "per_image.csv").write_text("image,abs_rel\n" + "".join(f"{i},0.18\n" for i in range(1000)))
+    # A rescored run's CSV row has text columns (split, checkpoint): they are not metrics.
+    rescored = tmp_path / "rescored.csv"
+    rescored.write_text("loss,seed,abs_rel,images,split,checkpoint\nfull,1,0.19,1000,test,/x/last.ckpt\n")
+    out = tmp_path / "merged"
+    assert main(["tabulate", "--out", str(out), "--run", f"base={short.parent}", "--run", f"full={long.parent}",
+                 "--csv", f"full={rescored}:full"]) == 0
+    tables = (out / "tables.md").read_text()
+    assert "scored on different numbers of test images" in tables
+    assert "base: 200 (seeds 0)" in tables and "full: 1000 (seeds 0, 1)" in tables
+    assert "different numbers of test images" in capsys.readouterr().err
+
+    (short / "config_resolved.yaml").write_text("data:\n  num_test: 1000\n")
+    assert main(["tabulate", "--out", str(out), "--run", f"base={short.parent}", "--run", f"full={long.parent}"]) == 0
+    assert "different numbers of test images" not in (out / "tables.md").read_text()

@@ -128,15 +128,15 @@ def write_per_image(path: Path, images: list[dict[str, float]]) -> None:
 
 def evaluate_on_test_split(module, datamodule, max_batches: int | None = None,
                            per_image_csv: Path | None = None) -> dict[str, float]:
-    """Per-image metrics of ``module`` (final weights) on the synthetic test split, averaged over images; each
-    image's also into ``per_image_csv`` when given."""
+    """Per-image metrics of ``module`` (final weights) on the synthetic test split, averaged over images (and
+    ``images``, how many, ``split``); each image's also into ``per_image_csv`` when given."""
     datamodule.setup("test")
     loader = datamodule.test_dataloader()
     limit = None if max_batches is None else max_batches * loader.batch_size
     images = per_image_metrics(module, loader, limit)
     if per_image_csv is not None:
         write_per_image(per_image_csv, images)
-    return mean_over_images(images)
+    return {**mean_over_images(images), "images": len(images), "split": "test"}  # what the means are over
 
 
 def run_one(loss: str, seed: int, budget: Budget, run_dir: Path, extra: list[str]) -> dict[str, float]:

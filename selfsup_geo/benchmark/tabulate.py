@@ -20,11 +20,12 @@ import csv
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 from .tables import write_results
 
-__all__ = ["read_csv_runs", "read_run_dir", "tabulate"]
+__all__ = ["mixed_test_sizes", "read_csv_runs", "read_run_dir", "scored_images", "tabulate"]
 
 
 def read_run_dir(loss_dir: Path) -> dict[int, dict[str, float]]:
@@ -41,16 +42,68 @@ def read_run_dir(loss_dir: Path) -> dict[int, dict[str, float]]:
 
 
 def read_csv_runs(path: Path, loss: str) -> dict[int, dict[str, float]]:
-    """``{seed: metrics}`` of the rows of an ablation's per-run CSV whose ``loss`` column is ``loss``."""
+    """``{seed: metrics}`` of the rows of an ablation's per-run CSV whose ``loss`` column is ``loss`` (its numeric
+    cells)."""
     runs = {}
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
             if row.get("loss") == loss:
                 runs[int(row["seed"])] = {k: float(v) for k, v in row.items()
-                                          if k not in ("loss", "seed") and v not in ("", None)}
+                                          if k not in ("loss", "seed") and _is_number(v)}
     if not runs:
         raise ValueError(f"{path} has no rows with loss {loss!r}")
     return runs
+
+
+def scored_images(metrics: dict, seed_dir: Path | None = None) -> int | None:
+    """How many test images a run's metrics are means over: its ``images`` (rescore, and ablations since
+    2026-12-18), else the rows of its ``per_image.csv``, else its ``config_resolved.yaml``'s ``data.num_test``;
+    None if none of them says."""
+    if metrics.get("images") is not None:
+        return int(metrics["images"])
+    if seed_dir is None:
+        return None
+    per_image = seed_dir / "per_image.csv"
+    if per_image.exists():
+        with open(per_image, newline="") as f:
+            return sum(1 for _ in csv.DictReader(f))
+    config = seed_dir / "config_resolved.yaml"
+    if config.exists():
+        from omegaconf import OmegaConf
+
+        num_test = OmegaConf.select(OmegaConf.load(config), "data.num_test")
+        return None if num_test is None else int(num_test)
+    return None
+
+
+def mixed_test_sizes(images: dict[str, dict[int, int | None]]) -> str | None:
+    """A warning when the rows' runs were scored on different numbers of test images, or None.
+
+    Means over the first 200 and the first 1,000 test images differ by more than the effects compared here
+    (docs/benchmarks.md, "1,000 test images"), so such a table's paired differences mix two test splits.
+    """
+    known = {n for runs in images.values() for n in runs.values() if n is not None}
+    if len(known) < 2:
+        return None
+    parts = []
+    for name, runs in images.items():
+        by_count: dict[int | None, list[int]] = {}
+        for seed, n in sorted(runs.items()):
+            by_count.setdefault(n, []).append(seed)
+        parts.append(f"{name}: " + ", ".join(f"{'?' if n is None else n} (seeds {', '.join(map(str, s))})"
+                                             for n, s in by_count.items()))
+    return ("**Warning: the runs were scored on different numbers of test images**, so differences between them "
+            "compare different images (rescore them on one split: `python -m selfsup_geo.benchmark rescore`): "
+            + "; ".join(parts) + ".")
+
+
+def _is_number(value: str | None) -> bool:
+    """A metric's cell; not an empty one or a text column (a rescored run's ``split``, ``checkpoint``)."""
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _name_and_value(spec: str, flag: str) -> tuple[str, str]:
@@ -73,6 +126,7 @@ def tabulate(argv: list[str]) -> int:
     parser.add_argument("--header", default="", help="a line above the tables (the budget, say)")
     args = parser.parse_args(argv)
     results: dict[str, dict[int, dict[str, float]]] = {}
+    images: dict[str, dict[int, int | None]] = {}  # test images each run's metrics are means over
     sources: dict[str, list[str]] = {}
     seed_dirs: dict[str, dict[int, Path]] = {}  # the runs with a directory, for the curves
     try:
@@ -83,11 +137,14 @@ def tabulate(argv: list[str]) -> int:
                 parser.error(f"--csv takes NAME=FILE:LOSS, got {spec!r}")
             runs = read_csv_runs(Path(file), loss)
             results.setdefault(name, {}).update(runs)
+            images.setdefault(name, {}).update({seed: scored_images(r) for seed, r in runs.items()})
             sources.setdefault(name, []).append(f"{file} ({loss}), seeds {', '.join(map(str, sorted(runs)))}")
         for spec in args.run:
             name, value = _name_and_value(spec, "--run")
             runs = read_run_dir(Path(value))
             results.setdefault(name, {}).update(runs)
+            images.setdefault(name, {}).update({seed: scored_images(r, Path(value) / f"seed_{seed}")
+                                                for seed, r in runs.items()})
             seed_dirs.setdefault(name, {}).update({seed: Path(value) / f"seed_{seed}" for seed in runs})
             sources.setdefault(name, []).append(f"{value}, seeds {', '.join(map(str, sorted(runs)))}")
     except (FileNotFoundError, ValueError, argparse.ArgumentTypeError) as err:
@@ -96,6 +153,7 @@ def tabulate(argv: list[str]) -> int:
         parser.error("name at least one row with --run or --csv")
     if args.seeds is not None:
         results = {name: {s: r for s, r in runs.items() if s in args.seeds} for name, runs in results.items()}
+        images = {name: {s: n for s, n in runs.items() if s in args.seeds} for name, runs in images.items()}
     if args.reference is not None and args.reference not in results:
         parser.error(f"--reference {args.reference!r} must be one of the rows {list(results)}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -110,6 +168,10 @@ def tabulate(argv: list[str]) -> int:
                 link.symlink_to(os.path.relpath(run_dir.resolve(), row_dir.resolve()), target_is_directory=True)
     header = (args.header + "\n\n" if args.header else "") + "Rows: " + "; ".join(
         f"{name} ({'; '.join(sources[name])})" for name in results) + ".\n\n"
+    warning = mixed_test_sizes(images)
+    if warning:
+        print(warning, file=sys.stderr)
+        header += warning + "\n\n"
     print(write_results(args.out, results, header, [], args.reference))
     bad = [name for name, runs in results.items() if not runs or any(not math.isfinite(r.get("abs_rel", math.nan))
                                                                      for r in runs.values())]
