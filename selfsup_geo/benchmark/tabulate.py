@@ -126,7 +126,6 @@ def tabulate(argv: list[str]) -> int:
     parser.add_argument("--header", default="", help="a line above the tables (the budget, say)")
     args = parser.parse_args(argv)
     results: dict[str, dict[int, dict[str, float]]] = {}
-    images: dict[str, dict[int, int | None]] = {}  # test images each run's metrics are means over
     sources: dict[str, list[str]] = {}
     seed_dirs: dict[str, dict[int, Path]] = {}  # the runs with a directory, for the curves
     try:
@@ -137,14 +136,11 @@ def tabulate(argv: list[str]) -> int:
                 parser.error(f"--csv takes NAME=FILE:LOSS, got {spec!r}")
             runs = read_csv_runs(Path(file), loss)
             results.setdefault(name, {}).update(runs)
-            images.setdefault(name, {}).update({seed: scored_images(r) for seed, r in runs.items()})
             sources.setdefault(name, []).append(f"{file} ({loss}), seeds {', '.join(map(str, sorted(runs)))}")
         for spec in args.run:
             name, value = _name_and_value(spec, "--run")
             runs = read_run_dir(Path(value))
             results.setdefault(name, {}).update(runs)
-            images.setdefault(name, {}).update({seed: scored_images(r, Path(value) / f"seed_{seed}")
-                                                for seed, r in runs.items()})
             seed_dirs.setdefault(name, {}).update({seed: Path(value) / f"seed_{seed}" for seed in runs})
             sources.setdefault(name, []).append(f"{value}, seeds {', '.join(map(str, sorted(runs)))}")
     except (FileNotFoundError, ValueError, argparse.ArgumentTypeError) as err:
@@ -153,7 +149,6 @@ def tabulate(argv: list[str]) -> int:
         parser.error("name at least one row with --run or --csv")
     if args.seeds is not None:
         results = {name: {s: r for s, r in runs.items() if s in args.seeds} for name, runs in results.items()}
-        images = {name: {s: n for s, n in runs.items() if s in args.seeds} for name, runs in images.items()}
     if args.reference is not None and args.reference not in results:
         parser.error(f"--reference {args.reference!r} must be one of the rows {list(results)}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -168,6 +163,9 @@ def tabulate(argv: list[str]) -> int:
                 link.symlink_to(os.path.relpath(run_dir.resolve(), row_dir.resolve()), target_is_directory=True)
     header = (args.header + "\n\n" if args.header else "") + "Rows: " + "; ".join(
         f"{name} ({'; '.join(sources[name])})" for name in results) + ".\n\n"
+    # test images each run's metrics are means over (a run from a CSV has no directory to ask)
+    images = {name: {seed: scored_images(r, seed_dirs.get(name, {}).get(seed)) for seed, r in runs.items()}
+              for name, runs in results.items()}
     warning = mixed_test_sizes(images)
     if warning:
         print(warning, file=sys.stderr)
