@@ -8,7 +8,8 @@ samples/s decoding files gives than rendering them). Run (one core, numpy and to
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 taskset -c 0 python benchmarks/bench_renderer.py
 
 ``--cache``: the render cache instead (``SyntheticStreetDataset(cache_dir=...)``, training defaults: augmentation
-and sensor effects on), both codecs, against fresh rendering in the same run: samples/s rendering afresh, filling
+and sensor effects on, no right images at t-1), both codecs, against fresh rendering in the same run (and fresh
+rendering of all four views, ``prev_stereo=True``, the sample before 2026-12-18): samples/s rendering afresh, filling
 the cache (render + encode + write), reading it back from the page cache (warm) and from disk (cold: the files'
 pages are dropped first with posix_fadvise), the size of an entry, and the CPU a DataLoader worker spends per
 batch (items + collation + the copy into shared memory that hands the batch to the main process), fresh and from
@@ -118,10 +119,13 @@ def _loader_cpu_per_batch(ds: SyntheticStreetDataset, n: int, batch: int, collat
 
 
 def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None, step_steps: int) -> None:
-    options = {"augment": True, "sensor_effects": True}  # the training split's defaults
+    # The training split's defaults: augmentation, sensor effects, no right images at t-1 (data.prev_stereo)
+    options = {"augment": True, "sensor_effects": True, "prev_stereo": False}
     fresh = SyntheticStreetDataset("train", n + 1, height, width, **options)
-    fresh[n]  # warm-up
+    four_views = SyntheticStreetDataset("train", n + 1, height, width, **{**options, "prev_stereo": True})
+    fresh[n], four_views[n]  # warm-up
     rows, sizes, cached = {"fresh render": _timed(lambda i: fresh[i], n)}, {}, {}
+    rows["fresh, four views"] = _timed(lambda i: four_views[i], n)
     batches = [list(range(b, b + batch)) for b in range(0, n - batch + 1, batch)]
     per_batch = {}
     with tempfile.TemporaryDirectory(dir=cache_root, prefix="render_cache_bench_") as tmp:
@@ -133,6 +137,7 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
             _drop_page_cache(ds.cache.directory)
             rows[f"{codec}: cold"] = _timed(lambda i, ds=ds: ds[i], n)
         rows["fresh render, again"] = _timed(lambda i: fresh[i], n)
+        rows["fresh, four views, again"] = _timed(lambda i: four_views[i], n)
         for codec in CODECS:
             ds = cached[codec]
             rows[f"{codec}: warm, again"] = _timed(lambda i, ds=ds: ds[i], n)
@@ -141,7 +146,7 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
         # map; the main process then finishes them (on a GPU that runs on the device), counted as data here too
         eight_bit = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp, cache_codec="raw",
                                            deliver_8bit=True, **options)  # fmt: skip
-        for name, ds in (("fresh", fresh), *cached.items(), ("raw 8-bit", eight_bit)):
+        for name, ds in (("fresh", fresh), ("fresh four views", four_views), *cached.items(), ("raw 8-bit", eight_bit)):
             per_batch[name] = _loader_cpu_per_batch(ds, n, batch)
         per_batch["raw 8-bit packed"] = _loader_cpu_per_batch(eight_bit, n, batch, packed_collate)
         finish = _finish_cpu_per_batch(eight_bit, batches)
@@ -159,7 +164,8 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
     print(f"  data CPU per batch of {batch} (worker: items, collation into shared memory, hand-over; main process: "
           f"receiving it): "
           + ", ".join(f"{name} {1e3 * t:.1f} ms" for name, t in per_batch.items())
-          + f" (fresh / raw x{per_batch['fresh'] / per_batch['raw']:.1f}, "
+          + f" (fresh / four views x{per_batch['fresh'] / per_batch['fresh four views']:.2f}, "
+          f"fresh / raw x{per_batch['fresh'] / per_batch['raw']:.1f}, "
           f"compressed / raw x{per_batch['compressed'] / per_batch['raw']:.1f}, "
           f"raw / raw 8-bit packed + finish x{per_batch['raw'] / per_batch['raw 8-bit packed + finish']:.2f})")
     print(f"  finishing a batch of 8-bit images in the main process (finish_images, {finish[1]} threads): "

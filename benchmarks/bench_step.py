@@ -1,6 +1,6 @@
 """Where a training step's time goes: data, forward, loss, backward + optimiser step.
 
-    python benchmarks/bench_step.py [--steps 15] [--warmup 3] [--sizes 128x416 160x608] [hydra overrides ...]
+    python benchmarks/bench_step.py [--steps 15] [--warmup 3] [--sizes 128x416 160x608] [--threads 1 2] [overrides ...]
 
 For each input size it builds the trainer's composed config (default: synthetic data with 2 workers, small nets,
 loss=full with its 4-level pyramid) and first draws all the batches from the data loader, timing each: that is
@@ -15,7 +15,9 @@ batches, it times two baselines:
 - loss alone: the loss's forward + backward on the step's predictions, detached (so no gradient goes on into
   the nets), which is the loss and its warps' own share of a step.
 
-It prints medians, samples/s and the process's peak resident memory.
+It prints medians, samples/s and the process's peak resident memory. ``--threads`` times the compute at each torch
+thread count in turn (the loss's many small elementwise operators gain less from a second thread than the nets'
+convolutions do, so the loss's share depends on it).
 """
 
 from __future__ import annotations
@@ -92,25 +94,33 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=15)
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--sizes", nargs="+", default=["128x416", "160x608"])
+    parser.add_argument("--threads", nargs="+", type=int, default=[torch.get_num_threads()],
+                        help="torch thread counts to time the compute at, each in turn (default: torch's own)")
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
-    print(f"torch threads {torch.get_num_threads()}, {args.steps} steps after {args.warmup} warm-up, "
+    print(f"torch threads {args.threads}, {args.steps} steps after {args.warmup} warm-up, "
           f"overrides: {args.overrides or 'none'}")
     for size in args.sizes:
-        height, width = (int(x) for x in size.split("x"))
-        r = bench_size(height, width, args.steps, args.warmup, args.overrides)
-        step = r["forward"] + r["loss"] + r["backward"]
-        peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(f"\n{height}x{width}, batch {r['batch_size']}, {r['workers']} data workers "
-              f"(peak RSS of the process so far: {peak_mib:.0f} MiB)")
-        print(f"  data      {r['data']:7.3f} s  per batch from the loader, measured alone")
-        for name in ("forward", "loss", "backward"):
-            print(f"  {name:9s} {r[name]:7.3f} s  ({r[name] / step:5.1%} of the step)")
-        print(f"  step      {step:7.3f} s  ({r['batch_size'] / step:.2f} samples/s, compute only)")
-        print(f"  nets only {r['nets_only']:7.3f} s  (forward + backward + Adam, trivial loss)")
-        print(f"  loss alone {r['loss_alone']:6.3f} s  (loss forward + backward on detached predictions)")
-        print(f"  step / nets-only = {step / r['nets_only']:.2f}; (step - nets-only) / step = "
-              f"{1 - r['nets_only'] / step:.1%}; loss alone / step = {r['loss_alone'] / step:.1%}")
+        for threads in args.threads:
+            torch.set_num_threads(threads)
+            report(size, threads, bench_size(*(int(x) for x in size.split("x")), args.steps, args.warmup,
+                                             args.overrides))
+
+
+def report(size: str, threads: int, r: dict[str, float]) -> None:
+    """Prints one size and thread count's phases, the baselines and the two ratios of the loss."""
+    step = r["forward"] + r["loss"] + r["backward"]
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\n{size}, batch {r['batch_size']}, {r['workers']} data workers, {threads} torch threads "
+          f"(peak RSS of the process so far: {peak_mib:.0f} MiB)")
+    print(f"  data      {r['data']:7.3f} s  per batch from the loader, measured alone")
+    for name in ("forward", "loss", "backward"):
+        print(f"  {name:9s} {r[name]:7.3f} s  ({r[name] / step:5.1%} of the step)")
+    print(f"  step      {step:7.3f} s  ({r['batch_size'] / step:.2f} samples/s, compute only)")
+    print(f"  nets only {r['nets_only']:7.3f} s  (forward + backward + Adam, trivial loss)")
+    print(f"  loss alone {r['loss_alone']:6.3f} s  (loss forward + backward on detached predictions)")
+    print(f"  step / nets-only = {step / r['nets_only']:.2f}; (step - nets-only) / step = "
+          f"{1 - r['nets_only'] / step:.1%}; loss alone / step = {r['loss_alone'] / step:.1%}")
 
 
 if __name__ == "__main__":

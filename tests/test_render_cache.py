@@ -44,6 +44,7 @@ def _no_render(*args, **kwargs):
         {"augment": True, "cache_codec": "compressed"},
         {"sensor_effects": False},
         {"frames_per_scene": 2, "num_prev_frames": 2, "augment": True},
+        {"num_prev_frames": 2, "augment": True, "prev_stereo": False},
     ],
 )
 def test_cached_sample_equals_fresh_render(tmp_path, options):
@@ -87,6 +88,7 @@ VARIANTS = {
     "sensor_effects": {"sensor_effects": False},
     "noise_std": {"noise_std": 0.02},
     "exposure_jitter": {"exposure_jitter": 0.1},
+    "prev_stereo": {"prev_stereo": False},
 }
 
 

@@ -153,6 +153,7 @@ def test_sensor_effects_are_mild():
         ({"exposure_jitter": 1.5}, "exposure_jitter"),
         ({"num_prev_frames": 0}, "num_prev_frames"),
         ({"seed": -1}, "seed"),
+        ({"prev_stereo": "no"}, "prev_stereo"),
     ],
 )
 def test_bad_arguments_name_the_argument(kwargs, name):
@@ -210,3 +211,54 @@ def test_training_config_builds_the_datamodule():
         and len(dm.test_set) == cfg.num_test
     )
     assert np.isclose(dm.train_set.noise_std, cfg.noise_std)
+
+
+@pytest.mark.parametrize("deliver_8bit", [False, True])
+def test_without_prev_stereo_only_the_previous_right_images_are_missing(deliver_8bit):
+    """prev_stereo=False leaves out image_prev_stereo and image_prev_{j}_stereo; every other tensor (the images at t
+    and t-1 with their sensor noise and augmentation, the ground truth, the poses) is bit for bit the full sample's,
+    and one view fewer per previous frame is rendered."""
+    options = {"num_prev_frames": 2, "augment": True, "sensor_effects": True, "deliver_8bit": deliver_8bit}
+    full, lean = small(**options), small(prev_stereo=False, **options)
+    for i in range(2):
+        a, b = full[i], lean[i]
+        assert set(a) - set(b) == {"image_prev_stereo", "image_prev_2_stereo"} and set(b) <= set(a)
+        for k, x in b.items():
+            assert x.dtype == a[k].dtype and torch.equal(x, a[k]), k
+    renders = []
+    original = SyntheticWorld.render
+
+    def counting(self, *args, **kwargs):
+        renders.append(1)
+        return original(self, *args, **kwargs)
+
+    SyntheticWorld.render = counting
+    try:
+        lean.render(0)
+        assert len(renders) == 4  # left and right at t, left at t-1 and t-2
+    finally:
+        SyntheticWorld.render = original
+
+
+def test_training_config_leaves_out_prev_stereo_and_a_term_that_needs_it_is_told_how(monkeypatch):
+    """conf/data/synthetic.yaml renders no image_prev_stereo (no term of the paper reads it); a loss term that does
+    gets a KeyError naming the key and the data option."""
+    from selfsup_geo.config import compose
+    from selfsup_geo.losses import CompositeLoss, LossTerm, TermOutput, register_term
+    from selfsup_geo.losses.base import _REGISTRY
+
+    monkeypatch.setattr("selfsup_geo.losses.base._REGISTRY", dict(_REGISTRY))  # the test's term stays the test's
+
+    @register_term("test_prev_stereo_reader")
+    class PrevStereo(LossTerm):
+        def forward(self, *, image_prev, image_prev_stereo):
+            return TermOutput((image_prev - image_prev_stereo).abs().mean())
+
+    cfg = compose(["paths.output_dir=/tmp/unused", "data.height=32", "data.width=96", "data.cache_dir=null"])
+    assert cfg.data.prev_stereo is False
+    dm = instantiate(cfg.data)
+    assert "image_prev_stereo" not in dm.train_set[0] and "image_prev" in dm.train_set[0]
+
+    loss = CompositeLoss({"test_prev_stereo_reader": {"weight": 1.0}})
+    with pytest.raises(KeyError, match=r"image_prev_stereo.*data\.prev_stereo=true"):
+        loss({"image_prev": torch.zeros(1, 3, 4, 4)})

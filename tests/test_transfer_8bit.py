@@ -107,7 +107,7 @@ def test_training_steps_see_float_images():
         compute_loss = model.compute_loss
 
         def recording(batch, predictions, compute_loss=compute_loss):
-            at_loss.append((batch["image"].dtype, batch["image_prev_stereo"].dtype, COLOUR_MATRIX in batch))
+            at_loss.append((batch["image"].dtype, batch["image_prev"].dtype, COLOUR_MATRIX in batch))
             return compute_loss(batch, predictions)
 
         model.compute_loss = recording

@@ -22,6 +22,10 @@ moving_cars: 0.0
 # Textureless surfaces (docs/data.md, "Textureless surfaces"): the share in [0, 1] of the surfaces (each primitive on
 # its own) painted in one flat colour. 0: the textured world, samples bit for bit as without the option.
 plain_share: 0.0
+# The right images of the previous frames (image_prev_stereo): part of the paper's training instance, read by none of
+# its six terms (L_P warps I_R^t and I_L^{t-1}). false: not rendered, a quarter less rendering and image bytes per
+# sample, every other tensor bit for bit the same. true for a term of your own that reads them.
+prev_stereo: false
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
 # job and worker; bit for bit the same tensors. Size: see cache_codec below.

@@ -192,8 +192,11 @@ class CompositeLoss(nn.Module):
         for name in self.terms:
             missing = [k for k in self._inputs[name][0] if k not in inputs]
             if missing:
+                hint = (" (the synthetic world renders the right images of previous frames with "
+                        "data.prev_stereo=true)" if any(k.startswith("image_prev") and k.endswith("_stereo")
+                                                         for k in missing) else "")
                 raise KeyError(f"loss term {name!r} needs {missing}, which the inputs lack "
-                               f"(inputs have: {', '.join(sorted(inputs))})")
+                               f"(inputs have: {', '.join(sorted(inputs))}){hint}")
 
     def _compute(self, inputs: Mapping[str, torch.Tensor]):
         """(total, weighted, raw, maps) of inputs that have every required key; what ``compile`` compiles."""

@@ -18,7 +18,8 @@ class SyntheticDataModule(SplitDataModule):
     is the render cache of all three splits; ``conf/data/synthetic.yaml`` turns it on. ``transfer_8bit`` (False
     here, on in that config) delivers the training split's images as bytes with their colour map, finished into
     float images on the device by ``on_after_batch_transfer`` (``selfsup_geo.data.finish_images``, ``data/images.py``);
-    validation and test always come as floats. Batches are collated into one shared-memory buffer per dtype
+    validation and test always come as floats. ``prev_stereo`` (True here, False in that config: no loss term of
+    the paper reads them) renders the right images of the previous frames. Batches are collated into one shared-memory buffer per dtype
     (``data/collate.py``).
     """
 
@@ -46,6 +47,7 @@ class SyntheticDataModule(SplitDataModule):
         cache_codec: str = "raw",
         transfer_8bit: bool = False,
         plain_share: float = 0.0,
+        prev_stereo: bool = True,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -57,6 +59,7 @@ class SyntheticDataModule(SplitDataModule):
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
             "exposure_jitter": exposure_jitter, "cache_dir": cache_dir, "moving_cars": moving_cars,
             "cache_codec": cache_codec, "plain_share": plain_share,
+            "prev_stereo": prev_stereo,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, deliver_8bit=transfer_8bit,

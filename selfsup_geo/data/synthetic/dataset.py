@@ -75,6 +75,10 @@ class SyntheticStreetDataset(Dataset):
         cache_codec: how the cache stores a sample: "raw" (the bytes as they are, 2.35 MB at 128x416, read without
             decoding) or "compressed" (PNG and zlib, 0.67 MB, about twice the CPU per read; ``cache.py``). Each codec has
             its own entries.
+        prev_stereo: render the right images of the previous frames (``image_prev_stereo``, ``image_prev_{j}_stereo``).
+            The paper's training instance has them, but none of its six terms reads them (L_P warps I_R^t and
+            I_L^{t-1} into I_L^t), so leaving them out saves a quarter of a sample's rendering and of its image
+            bytes; everything else in the sample is the same, bit for bit. True (default) renders them.
         deliver_8bit: images as the camera's bytes, (3,H,W) uint8, and the augmentation (if any) as the keys
             ``colour_matrix`` (3,3) and ``colour_offset`` (3,) instead of applied; ``selfsup_geo.data.finish_images``
             turns them into the float images below, on the device (``data/images.py``). False (default): floats.
@@ -82,12 +86,13 @@ class SyntheticStreetDataset(Dataset):
     Images are quantised to 8 bits (k / 255) after the sensor effects and before augmentation, as a camera's are.
 
     A sample (dict of float32 tensors, no batch dimension):
-        image, image_stereo, image_prev, image_prev_stereo (3,H,W) in [0,1]: left/right at t and t-1;
+        image, image_stereo, image_prev, image_prev_stereo (3,H,W) in [0,1]: left/right at t and t-1 (the last
+        only with ``prev_stereo``);
         K (3,3); T_stereo (4,4) T_left_to_right; pose_gt (4,4) T_t_to_prev;
         depth_gt (1,H,W) z-depth, 0 = sky; normals_gt (3,H,W) unit, camera frame, facing the camera, 0 = sky;
         depth_gt_prev (1,H,W), normals_gt_prev (3,H,W): the same at t-1 (in camera t-1);
-        for j = 2..num_prev_frames: image_prev_{j}, image_prev_{j}_stereo, pose_gt_{j} (T_t_to_(t-j)),
-        depth_gt_prev_{j}, normals_gt_prev_{j};
+        for j = 2..num_prev_frames: image_prev_{j}, image_prev_{j}_stereo (with ``prev_stereo``), pose_gt_{j}
+        (T_t_to_(t-j)), depth_gt_prev_{j}, normals_gt_prev_{j};
         with moving_cars > 0: moving_mask (1,H,W) bool, moving_id (1,H,W) int64 (0 static, k the k-th moving car),
         scene_flow (3,H,W) float32 m, camera t: X_t(p) - X_(t-1)(same material point), 0 on the static world.
     """
@@ -110,6 +115,7 @@ class SyntheticStreetDataset(Dataset):
         cache_codec: str = "raw",
         deliver_8bit: bool = False,
         plain_share: float = 0.0,
+        prev_stereo: bool = True,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -123,6 +129,9 @@ class SyntheticStreetDataset(Dataset):
         self.num_prev_frames = _positive_int("num_prev_frames", num_prev_frames)
         self.augment, self.sensor_effects = bool(augment), bool(sensor_effects)
         self.deliver_8bit = bool(deliver_8bit)
+        if not isinstance(prev_stereo, (bool, np.bool_)):
+            raise ValueError(f"prev_stereo must be true or false, got {prev_stereo!r}")
+        self.prev_stereo = bool(prev_stereo)
         self.noise_std = _non_negative("noise_std", noise_std)
         self.exposure_jitter = _non_negative("exposure_jitter", exposure_jitter)
         if self.exposure_jitter >= 1:
@@ -140,6 +149,7 @@ class SyntheticStreetDataset(Dataset):
             "exposure_jitter": self.exposure_jitter, "moving_cars": self.moving_cars,
             # Only when set: the textured world's cache entries keep their key.
             **({"plain_share": self.plain_share} if self.plain_share > 0 else {}),
+            **({} if self.prev_stereo else {"prev_stereo": False}),
         }  # fmt: skip
         self.cache_codec = check_codec(cache_codec)
         self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION, self.cache_codec)
@@ -198,10 +208,11 @@ class SyntheticStreetDataset(Dataset):
         arrays: dict[str, np.ndarray] = {}
         for j, (frame, pose) in enumerate(zip(frames, poses)):
             now = world.at(frame)  # the moving cars where they are at this frame (the world itself if static)
-            left = now.render(pose, self.K, self.height, self.width)
-            right = now.render(self.T_stereo @ pose, self.K, self.height, self.width)
-            suffix = _suffix(j)
-            for cam, view in ((0, left), (1, right)):
+            views = [(0, now.render(pose, self.K, self.height, self.width))]
+            if j == 0 or self.prev_stereo:
+                views.append((1, now.render(self.T_stereo @ pose, self.K, self.height, self.width)))
+            left, suffix = views[0][1], _suffix(j)
+            for cam, view in views:
                 image = self._sensor(view.image.transpose(2, 0, 1), key, frame, cam)  # (3,H,W), contiguous
                 arrays["image" + suffix + ("_stereo" if cam else "")] = _to_8bit(image)
             arrays["depth_gt" + suffix] = _float32(left.depth[None])
@@ -219,7 +230,9 @@ class SyntheticStreetDataset(Dataset):
         layout: dict[str, tuple[tuple[int, ...], str]] = {}
         for j in range(self.num_prev_frames + 1):
             suffix = _suffix(j)
-            layout["image" + suffix] = layout["image" + suffix + "_stereo"] = ((H, W, 3), "uint8")
+            layout["image" + suffix] = ((H, W, 3), "uint8")
+            if j == 0 or self.prev_stereo:
+                layout["image" + suffix + "_stereo"] = ((H, W, 3), "uint8")
             layout["depth_gt" + suffix] = ((1, H, W), "float32")
             layout["normals_gt" + suffix] = ((3, H, W), "float32")
             if j >= 1:
