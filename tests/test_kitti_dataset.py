@@ -215,7 +215,13 @@ def test_datamodule_batches_and_hydra_config(info):
     assert isinstance(datamodule, KittiDataModule)
     assert datamodule.train_set.split_file == info.splits["eigen_zhou_train"]
     train_batch = next(iter(datamodule.train_dataloader()))
-    assert train_batch["image_prev_stereo"].shape == (2, 3, *NET) and int(train_batch["skipped"]) == 0
+    # the config loads no other camera at t-1 (no term reads it); the dataset's own default does, and equals it
+    assert train_batch["image_prev"].shape == (2, 3, *NET) and int(train_batch["skipped"]) == 0
+    assert "image_prev_stereo" not in train_batch
+    lean = datamodule.train_set
+    full = KittiRawDataset(info.root, lean.split_file, *NET)
+    a, b = full[0], KittiRawDataset(info.root, lean.split_file, *NET, prev_stereo=False)[0]
+    assert set(a) - set(b) == {"image_prev_stereo"} and all(torch.equal(v, a[k]) for k, v in b.items())
     val_batch = next(iter(datamodule.val_dataloader()))
     assert {"image_stereo", "image_prev", "depth_gt"} <= set(val_batch)
     test_batch = next(iter(datamodule.test_dataloader()))

@@ -15,3 +15,4 @@ flip: true               # mirror half the training samples (T_stereo sign and c
 on_bad_file: error       # error | skip: a missing/corrupt file stops with its path, or is logged and counted
 seed: 0                  # shuffling order of the training split
 pin_memory: null         # null: pin when CUDA is available
+prev_stereo: false       # the other camera at t-1 (image_prev_stereo): read by no term of the paper; true to load it

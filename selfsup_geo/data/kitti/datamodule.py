@@ -28,8 +28,11 @@ class KittiDataModule(SplitDataModule):
         split_dir: folder of the split files; None = ``root/splits`` (monodepth2's ``splits/`` copied there).
         seed: order of the shuffled training split.
         num_workers: > 0 uses persistent workers; pin_memory None = whether CUDA is available.
+        prev_stereo: training and validation samples also have ``image_prev_stereo``, the other camera at t-1 (read
+            by no term of the paper; conf/data/kitti_eigen.yaml: false).
 
-    Training samples have both stereo pairs; validation samples too, plus ``depth_gt`` (so the module's losses and
+    Training samples have both stereo pairs (the second without its other camera unless ``prev_stereo``);
+    validation samples too, plus ``depth_gt`` (so the module's losses and
     depth metrics run on them); test samples only ``image``, ``K``, ``T_stereo`` and ``depth_gt``.
     """
 
@@ -51,13 +54,14 @@ class KittiDataModule(SplitDataModule):
         split_dir: str | Path | None = None,
         seed: int = 0,
         pin_memory: bool | None = None,
+        prev_stereo: bool = True,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         root = Path(root)
         split_dir = root / "splits" if split_dir is None else Path(split_dir)
         self._init_loading(batch_size, num_workers, seed, pin_memory)
-        common = {"height": height, "width": width, "on_bad_file": on_bad_file}
+        common = {"height": height, "width": width, "on_bad_file": on_bad_file, "prev_stereo": prev_stereo}
         # Built eagerly (nothing is decoded until indexed) so a bad root, split or calibration fails here.
         train_common = {**common, "on_bad_file": "replace" if on_bad_file == "skip" else on_bad_file}
         self.train_set = KittiRawDataset(root, _split_path(split_dir, train_split), augment=augment, flip=flip,

@@ -59,6 +59,9 @@ class KittiRawDataset(Dataset):
             (every sample then has ``skipped``, 0 or 1): batches keep their size, which training under DDP needs
             (a rank whose batch came back empty would skip a step the other ranks take, and they would wait).
         with_stereo, with_prev: load the other camera, and frame t-1 (a test set needs neither).
+        prev_stereo: with both, also the other camera at t-1 (``image_prev_stereo``); no term of the paper reads it
+            (conf/data/kitti_eigen.yaml: false, a quarter fewer images decoded per training sample, and the file
+            need not exist).
 
     Raises at construction (KittiFormatError): missing root, missing/empty/malformed split file, a date whose
     calibration is missing or malformed. The files of a line are checked when it is loaded.
@@ -76,6 +79,7 @@ class KittiRawDataset(Dataset):
         on_bad_file: str = "error",
         with_stereo: bool = True,
         with_prev: bool = True,
+        prev_stereo: bool = True,
     ) -> None:
         self.root, self.split_file = Path(root), Path(split_file)
         if not self.root.is_dir():
@@ -85,6 +89,7 @@ class KittiRawDataset(Dataset):
             raise ValueError(f"on_bad_file must be one of {ON_BAD_FILE}, got {on_bad_file!r}")
         self.height, self.width = _positive_int("height", height), _positive_int("width", width)
         self.with_stereo, self.with_prev = bool(with_stereo), bool(with_prev)
+        self.prev_stereo = bool(prev_stereo)
         self.augment, self.flip, self.load_depth_gt = bool(augment), bool(flip), bool(load_depth_gt)
         self.on_bad_file = on_bad_file
         self.lines: list[tuple[int, SplitEntry]] = read_split_lines(self.split_file)
@@ -148,7 +153,7 @@ class KittiRawDataset(Dataset):
             if entry.frame == 0:
                 raise KittiFormatError("frame 0 has no previous frame (training lines need frame t-1: list frames >= 1)")
             views["image_prev"] = (entry.frame - 1, ref)
-            if self.with_stereo:
+            if self.with_stereo and self.prev_stereo:
                 views["image_prev_stereo"] = (entry.frame - 1, other)
         # Check every file of the line before decoding anything, so the message names the first missing one.
         paths = {key: raw_image_path(self.root, entry.folder, frame, cam) for key, (frame, cam) in views.items()}
