@@ -124,13 +124,16 @@ def test_calibration_with_a_missing_key(kitti, tmp_path):
     _fails(_kitti(kitti, tmp_path / "out"), KittiFormatError, str(calib), "P_rect_03", "12")
 
 
-def test_corrupt_file_is_skipped_counted_and_reported_with_its_path(kitti, tmp_path, caplog):
-    bad = _image(kitti, 1)  # used by train lines 1 (t) and 2 (stereo pair of t-1): line 3 stays good
+@pytest.mark.parametrize("prev_stereo, skipped", [(True, 2), (False, 1)])
+def test_corrupt_file_is_skipped_counted_and_reported_with_its_path(kitti, tmp_path, caplog, prev_stereo, skipped):
+    """The file is line 1's image at t and line 2's other camera at t-1 (line 3 stays good): with prev_stereo both
+    lines need it, without (the config's default) only line 1 does."""
+    bad = _image(kitti, 1)
     bad.write_bytes(b"broken")
     with caplog.at_level(logging.WARNING):
-        metrics = train(_kitti(kitti, tmp_path / "out", "data.on_bad_file=skip"))
+        metrics = train(_kitti(kitti, tmp_path / "out", "data.on_bad_file=skip", f"data.prev_stereo={prev_stereo}"))
     assert metrics["train/global_step"] == 1
-    assert metrics["train/skipped_samples"] == 2  # the two lines that need the file, out of the batch of three
+    assert metrics["train/skipped_samples"] == skipped  # the lines that need the file, out of the batch of three
     assert str(bad) in caplog.text and "skipping a sample" in caplog.text
 
 

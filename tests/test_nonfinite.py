@@ -50,7 +50,7 @@ class Poison(Callback):
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
         if trainer.global_step == self.step:
-            for key in ("image", "image_stereo", "image_prev", "image_prev_stereo"):
+            for key in ("image", "image_stereo", "image_prev"):  # every image the loss reads
                 batch[key].fill_(float("nan"))
 
 
@@ -210,12 +210,12 @@ def _predictions(batch, inv_depth, pose_vec, normals=None):
 
 CASES = {
     # name: (batch change, inverse depth, pose [t, omega])
-    "no_texture": ({"image": 0.5, "image_stereo": 0.5, "image_prev": 0.5, "image_prev_stereo": 0.5}, 0.1,
+    "no_texture": ({"image": 0.5, "image_stereo": 0.5, "image_prev": 0.5}, 0.1,
                    [0.0, 0.0, -0.5, 0.0, 0.0, 0.0]),
     "all_invalid": ({"T_stereo_baseline": 1e5}, 0.1, [0.0, 0.0, -1e4, 0.0, 0.0, 0.0]),
     "extreme_pose": ({}, 1e3, [50.0, -80.0, 30.0, 0.0, 0.0, math.pi]),
     "zero_inverse_depth": ({}, 0.0, [0.0, 0.0, -0.5, 0.0, 0.0, 0.0]),
-    "black_images": ({"image": 0.0, "image_stereo": 0.0, "image_prev": 0.0, "image_prev_stereo": 0.0}, 1.0,
+    "black_images": ({"image": 0.0, "image_stereo": 0.0, "image_prev": 0.0}, 1.0,
                      [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
 }
 
