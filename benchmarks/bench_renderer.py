@@ -15,7 +15,8 @@ pages are dropped first with posix_fadvise), the size of an entry, and the CPU a
 batch (items + collation + the copy into shared memory that hands the batch to the main process), fresh and from
 each codec's cache (float images, torch's collation: the state before 2026-12-18), and as training now has it:
 raw entries, 8-bit transfer (``deliver_8bit``: bytes handed over) and ``packed_collate`` (one shared-memory buffer
-per dtype), plus the main process's ``finish_images`` of the batch, counted as data. The data's CPU is the worker's
+per dtype), plus the main process's ``finish_images`` of the batch, counted as data; and the first pass as training
+has it (rendered afresh, 8-bit, packed, finished). The data's CPU is the worker's
 plus the main process's receiving of the batch (mapping its shared memory). Rates are per CPU-second of this process (``time.process_time``), so a busy second core does
 not skew them; wall times are printed too. The cache lives in a temporary directory under ``--cache-root``
 (default: the system's). ``--step`` also times the training step these batches feed, in the same process (the
@@ -128,6 +129,8 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
     rows["fresh, four views"] = _timed(lambda i: four_views[i], n)
     batches = [list(range(b, b + batch)) for b in range(0, n - batch + 1, batch)]
     per_batch = {}
+    if cache_root is not None:
+        Path(cache_root).mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=cache_root, prefix="render_cache_bench_") as tmp:
         for codec in CODECS:
             ds = cached[codec] = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp,
@@ -151,6 +154,9 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
         per_batch["raw 8-bit packed"] = _loader_cpu_per_batch(eight_bit, n, batch, packed_collate)
         finish = _finish_cpu_per_batch(eight_bit, batches)
         per_batch["raw 8-bit packed + finish"] = per_batch["raw 8-bit packed"] + finish[0]
+        # The first pass as training has it: rendered afresh, handed over as 8-bit packed batches, then finished
+        fresh_8bit = SyntheticStreetDataset("train", n + 1, height, width, deliver_8bit=True, **options)
+        per_batch["fresh 8-bit packed + finish"] = _loader_cpu_per_batch(fresh_8bit, n, batch, packed_collate) + finish[0]
         step = _step_seconds(cached["raw"], batches, step_steps) if step_steps else None
     fresh_rate = 2 * n / (rows["fresh render"][0] + rows["fresh render, again"][0])
     print(f"\n{height}x{width}, augment + sensor effects, {n} samples, one core")

@@ -48,7 +48,8 @@ def main() -> None:
     rows = []
     for ssim_weight in args.ssim:
         cfg = compose(["paths.output_dir=/tmp/photometric_stiffness", "loss=photometric_only", f"data.height={H}",
-                       f"data.width={W}", "data.num_workers=0", f"loss.terms.photometric.ssim_weight={ssim_weight}"])
+                       f"data.width={W}", "data.num_workers=0", "data.prev_ground_truth=true",  # the truth is the prediction
+                       f"loss.terms.photometric.ssim_weight={ssim_weight}"])
         datamodule = instantiate(cfg.data)
         datamodule.setup("fit")
         model = instantiate(cfg.model, loss=instantiate(cfg.loss)).eval()

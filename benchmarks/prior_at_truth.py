@@ -90,7 +90,8 @@ def main() -> None:
             model.eval()  # BatchNorm statistics stay as trained; the loss is what is measured
         loss_name = run if model is None else f"{model.loss.extra_repr()} from {run}"
         cfg = compose(["paths.output_dir=/tmp/prior_at_truth", f"loss={'full' if model else run}",
-                       f"data.height={H}", f"data.width={W}", "data.num_workers=0", *args.overrides])
+                       f"data.height={H}", f"data.width={W}", "data.num_workers=0",
+                       "data.prev_ground_truth=true", *args.overrides])  # the truth at t-1 is what it feeds the loss
         datamodule = instantiate(cfg.data)
         datamodule.setup("fit")
         if model is not None and args.overrides:

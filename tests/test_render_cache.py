@@ -45,6 +45,8 @@ def _no_render(*args, **kwargs):
         {"sensor_effects": False},
         {"frames_per_scene": 2, "num_prev_frames": 2, "augment": True},
         {"num_prev_frames": 2, "augment": True, "prev_stereo": False},
+        {"num_prev_frames": 2, "augment": True, "prev_stereo": False, "prev_ground_truth": False},  # training's
+        {"prev_ground_truth": False, "cache_codec": "compressed"},
     ],
 )
 def test_cached_sample_equals_fresh_render(tmp_path, options):
@@ -89,6 +91,7 @@ VARIANTS = {
     "noise_std": {"noise_std": 0.02},
     "exposure_jitter": {"exposure_jitter": 0.1},
     "prev_stereo": {"prev_stereo": False},
+    "prev_ground_truth": {"prev_ground_truth": False},
 }
 
 

@@ -154,6 +154,7 @@ def test_sensor_effects_are_mild():
         ({"num_prev_frames": 0}, "num_prev_frames"),
         ({"seed": -1}, "seed"),
         ({"prev_stereo": "no"}, "prev_stereo"),
+        ({"prev_ground_truth": 1}, "prev_ground_truth"),
     ],
 )
 def test_bad_arguments_name_the_argument(kwargs, name):
@@ -262,3 +263,62 @@ def test_training_config_leaves_out_prev_stereo_and_a_term_that_needs_it_is_told
     loss = CompositeLoss({"test_prev_stereo_reader": {"weight": 1.0}})
     with pytest.raises(KeyError, match=r"image_prev_stereo.*data\.prev_stereo=true"):
         loss({"image_prev": torch.zeros(1, 3, 4, 4)})
+
+
+@pytest.mark.parametrize("deliver_8bit", [False, True])
+def test_without_prev_ground_truth_only_the_previous_depth_and_normals_are_missing(deliver_8bit):
+    """prev_ground_truth=False leaves out depth_gt_prev, normals_gt_prev and their _{j} twins; every other tensor (the
+    images with their noise and augmentation, the truth at t, the poses) is bit for bit the full sample's."""
+    options = {"num_prev_frames": 2, "augment": True, "sensor_effects": True, "deliver_8bit": deliver_8bit,
+               "prev_stereo": False}
+    full, lean = small(**options), small(prev_ground_truth=False, **options)
+    for i in range(2):
+        a, b = full[i], lean[i]
+        assert set(a) - set(b) == {"depth_gt_prev", "normals_gt_prev", "depth_gt_prev_2", "normals_gt_prev_2"}
+        assert set(b) <= set(a) and {"depth_gt", "normals_gt", "pose_gt", "pose_gt_2"} <= set(b)
+        for k, x in b.items():
+            assert x.dtype == a[k].dtype and torch.equal(x, a[k]), k
+    assert set(lean._layout()) == set(lean.render(0))
+
+
+def test_training_config_leaves_out_the_previous_truth_and_a_term_that_needs_it_is_told_how(monkeypatch):
+    """conf/data/synthetic.yaml delivers no depth_gt_prev / normals_gt_prev (nothing in training reads them); a loss
+    term that does gets a KeyError naming the key and the data option, in every split."""
+    from selfsup_geo.config import compose
+    from selfsup_geo.losses import CompositeLoss, LossTerm, TermOutput, register_term
+    from selfsup_geo.losses.base import _REGISTRY
+
+    monkeypatch.setattr("selfsup_geo.losses.base._REGISTRY", dict(_REGISTRY))
+
+    @register_term("test_prev_truth_reader")
+    class PrevTruth(LossTerm):
+        def forward(self, *, inv_depth_prev, depth_gt_prev):
+            return TermOutput((inv_depth_prev - 1 / depth_gt_prev.clamp(min=1)).abs().mean())
+
+    cfg = compose(["paths.output_dir=/tmp/unused", "data.height=32", "data.width=96", "data.cache_dir=null"])
+    assert cfg.data.prev_ground_truth is False
+    dm = instantiate(cfg.data)
+    for split in (dm.train_set, dm.val_set, dm.test_set):
+        keys = set(split[0])
+        assert not keys & {"depth_gt_prev", "normals_gt_prev"} and {"depth_gt", "normals_gt"} <= keys
+
+    loss = CompositeLoss({"test_prev_truth_reader": {"weight": 1.0}})
+    with pytest.raises(KeyError, match=r"depth_gt_prev.*data\.prev_ground_truth=true"):
+        loss({"inv_depth_prev": torch.ones(1, 1, 4, 4)})
+
+
+def test_sensor_noise_is_gaussian_with_its_std_keyed_and_independent_per_camera():
+    """The noise is drawn as normal quantiles (``_normal_quantiles``): a Gaussian of std noise_std (kurtosis 3),
+    the same draw for the same (scene, frame, camera), independent between cameras and frames."""
+    ds = small(sensor_effects=True, noise_std=0.02)
+    grey = np.full((3, H, W), 0.5, np.float32)  # far from the clip at 0 and 1
+    key = ds.scene_key(0)
+    draws = [ds._sensor(grey, key, frame, cam) for frame, cam in ((0, 0), (0, 1), (-1, 0))]
+    for x in draws:
+        n = (x - x.mean()).astype(np.float64).ravel()
+        assert abs(n.std() / 0.02 - 1) < 0.02
+        assert abs((n**4).mean() / n.var() ** 2 - 3) < 0.15
+        assert abs(x.mean() - 0.5) <= 0.5 * ds.exposure_jitter + 1e-3  # the gain, within its range
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        assert abs(np.corrcoef(draws[a].ravel(), draws[b].ravel())[0, 1]) < 0.03
+    assert np.array_equal(ds._sensor(grey, key, 0, 0), draws[0])

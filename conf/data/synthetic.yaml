@@ -26,6 +26,10 @@ plain_share: 0.0
 # its six terms (L_P warps I_R^t and I_L^{t-1}). false: not rendered, a quarter less rendering and image bytes per
 # sample, every other tensor bit for bit the same. true for a term of your own that reads them.
 prev_stereo: false
+# The depth and normals of the previous frames (depth_gt_prev, normals_gt_prev): read by no loss term, metric or
+# evaluation, and 39% of a sample's bytes as float32 maps (cache, shared memory, device). false: left out, every other
+# tensor bit for bit the same. true to use them in a term or metric of your own.
+prev_ground_truth: false
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
 # job and worker; bit for bit the same tensors. Size: see cache_codec below.

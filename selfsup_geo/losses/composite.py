@@ -192,9 +192,16 @@ class CompositeLoss(nn.Module):
         for name in self.terms:
             missing = [k for k in self._inputs[name][0] if k not in inputs]
             if missing:
-                hint = (" (the synthetic world renders the right images of previous frames with "
-                        "data.prev_stereo=true)" if any(k.startswith("image_prev") and k.endswith("_stereo")
-                                                         for k in missing) else "")
+                hint = "".join(
+                    f" (the synthetic world delivers the {what} of previous frames with data.{option}=true)"
+                    for what, option, needed in (
+                        ("right images", "prev_stereo",
+                         lambda k: k.startswith("image_prev") and k.endswith("_stereo")),
+                        ("depth and normals", "prev_ground_truth",
+                         lambda k: k.startswith(("depth_gt_prev", "normals_gt_prev"))),
+                    )
+                    if any(needed(k) for k in missing)
+                )
                 raise KeyError(f"loss term {name!r} needs {missing}, which the inputs lack "
                                f"(inputs have: {', '.join(sorted(inputs))}){hint}")
 

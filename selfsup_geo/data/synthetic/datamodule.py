@@ -19,7 +19,8 @@ class SyntheticDataModule(SplitDataModule):
     here, on in that config) delivers the training split's images as bytes with their colour map, finished into
     float images on the device by ``on_after_batch_transfer`` (``selfsup_geo.data.finish_images``, ``data/images.py``);
     validation and test always come as floats. ``prev_stereo`` (True here, False in that config: no loss term of
-    the paper reads them) renders the right images of the previous frames. Batches are collated into one shared-memory buffer per dtype
+    the paper reads them) renders the right images of the previous frames, ``prev_ground_truth`` (likewise) delivers
+    the depth and normals of the previous frames. Batches are collated into one shared-memory buffer per dtype
     (``data/collate.py``).
     """
 
@@ -48,6 +49,7 @@ class SyntheticDataModule(SplitDataModule):
         transfer_8bit: bool = False,
         plain_share: float = 0.0,
         prev_stereo: bool = True,
+        prev_ground_truth: bool = True,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -59,7 +61,7 @@ class SyntheticDataModule(SplitDataModule):
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,
             "exposure_jitter": exposure_jitter, "cache_dir": cache_dir, "moving_cars": moving_cars,
             "cache_codec": cache_codec, "plain_share": plain_share,
-            "prev_stereo": prev_stereo,
+            "prev_stereo": prev_stereo, "prev_ground_truth": prev_ground_truth,
         }  # fmt: skip
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, deliver_8bit=transfer_8bit,

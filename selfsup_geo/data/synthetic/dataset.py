@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import inspect
 import os
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import scipy
 import torch
 from torch.utils.data import Dataset
 
@@ -35,7 +37,8 @@ _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); 
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
 # The version of the code that produces a sample (render cache key): computed when the renderer is imported, so it
 # describes the code this process runs even if the sources are edited later.
-CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}"))
+CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}",
+                                   f"scipy {scipy.__version__}"))  # scipy: the sensor noise's normal quantiles
 
 
 def _positive_int(name: str, value) -> int:
@@ -63,7 +66,8 @@ class SyntheticStreetDataset(Dataset):
         augment: photometric jitter (brightness, contrast, saturation, colour balance), the same pointwise
             colour map for all images of a sample, never applied to ground truth; keyed on (seed, split, index),
             so it is fixed per sample (epoch-independent).
-        sensor_effects: per-image exposure gain and Gaussian noise, keyed on (scene, frame, camera).
+        sensor_effects: per-image exposure gain and Gaussian noise, keyed on (scene, frame, camera) (the noise drawn as
+            one of 2**16 equally likely normal quantiles per value: ``_normal_quantiles``).
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
         moving_cars: p in [0, 1]: each driving lane moves, and a lead car moves with the camera, with probability p
             (``traffic``; docs/data.md, "Moving cars"). 0 (default): the static world; > 0 adds the keys below.
@@ -79,6 +83,10 @@ class SyntheticStreetDataset(Dataset):
             The paper's training instance has them, but none of its six terms reads them (L_P warps I_R^t and
             I_L^{t-1} into I_L^t), so leaving them out saves a quarter of a sample's rendering and of its image
             bytes; everything else in the sample is the same, bit for bit. True (default) renders them.
+        prev_ground_truth: deliver the depth and normals of the previous frames (``depth_gt_prev``,
+            ``normals_gt_prev`` and their ``_{j}`` twins). No loss term, metric or evaluation reads them, and as
+            float32 maps they are 39% of a sample's bytes (in the cache, through shared memory, to the device);
+            False leaves them out, everything else bit for bit the same. True (default) delivers them.
         deliver_8bit: images as the camera's bytes, (3,H,W) uint8, and the augmentation (if any) as the keys
             ``colour_matrix`` (3,3) and ``colour_offset`` (3,) instead of applied; ``selfsup_geo.data.finish_images``
             turns them into the float images below, on the device (``data/images.py``). False (default): floats.
@@ -90,9 +98,9 @@ class SyntheticStreetDataset(Dataset):
         only with ``prev_stereo``);
         K (3,3); T_stereo (4,4) T_left_to_right; pose_gt (4,4) T_t_to_prev;
         depth_gt (1,H,W) z-depth, 0 = sky; normals_gt (3,H,W) unit, camera frame, facing the camera, 0 = sky;
-        depth_gt_prev (1,H,W), normals_gt_prev (3,H,W): the same at t-1 (in camera t-1);
+        depth_gt_prev (1,H,W), normals_gt_prev (3,H,W): the same at t-1 (in camera t-1; with ``prev_ground_truth``);
         for j = 2..num_prev_frames: image_prev_{j}, image_prev_{j}_stereo (with ``prev_stereo``), pose_gt_{j}
-        (T_t_to_(t-j)), depth_gt_prev_{j}, normals_gt_prev_{j};
+        (T_t_to_(t-j)), depth_gt_prev_{j}, normals_gt_prev_{j} (with ``prev_ground_truth``);
         with moving_cars > 0: moving_mask (1,H,W) bool, moving_id (1,H,W) int64 (0 static, k the k-th moving car),
         scene_flow (3,H,W) float32 m, camera t: X_t(p) - X_(t-1)(same material point), 0 on the static world.
     """
@@ -116,6 +124,7 @@ class SyntheticStreetDataset(Dataset):
         deliver_8bit: bool = False,
         plain_share: float = 0.0,
         prev_stereo: bool = True,
+        prev_ground_truth: bool = True,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -132,7 +141,11 @@ class SyntheticStreetDataset(Dataset):
         if not isinstance(prev_stereo, (bool, np.bool_)):
             raise ValueError(f"prev_stereo must be true or false, got {prev_stereo!r}")
         self.prev_stereo = bool(prev_stereo)
+        if not isinstance(prev_ground_truth, (bool, np.bool_)):
+            raise ValueError(f"prev_ground_truth must be true or false, got {prev_ground_truth!r}")
+        self.prev_ground_truth = bool(prev_ground_truth)
         self.noise_std = _non_negative("noise_std", noise_std)
+        self._noise_table = None  # noise_std times the normal quantiles, made when first needed
         self.exposure_jitter = _non_negative("exposure_jitter", exposure_jitter)
         if self.exposure_jitter >= 1:
             raise ValueError(f"exposure_jitter must be below 1, got {exposure_jitter!r}")
@@ -150,6 +163,7 @@ class SyntheticStreetDataset(Dataset):
             # Only when set: the textured world's cache entries keep their key.
             **({"plain_share": self.plain_share} if self.plain_share > 0 else {}),
             **({} if self.prev_stereo else {"prev_stereo": False}),
+            **({} if self.prev_ground_truth else {"prev_ground_truth": False}),
         }  # fmt: skip
         self.cache_codec = check_codec(cache_codec)
         self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION, self.cache_codec)
@@ -215,8 +229,9 @@ class SyntheticStreetDataset(Dataset):
             for cam, view in views:
                 image = self._sensor(view.image.transpose(2, 0, 1), key, frame, cam)  # (3,H,W), contiguous
                 arrays["image" + suffix + ("_stereo" if cam else "")] = _to_8bit(image)
-            arrays["depth_gt" + suffix] = _float32(left.depth[None])
-            arrays["normals_gt" + suffix] = _float32(left.normals.transpose(2, 0, 1))
+            if j == 0 or self.prev_ground_truth:
+                arrays["depth_gt" + suffix] = _float32(left.depth[None])
+                arrays["normals_gt" + suffix] = _float32(left.normals.transpose(2, 0, 1))
             if j >= 1:
                 arrays["pose_gt" if j == 1 else f"pose_gt_{j}"] = _float32(pose @ np.linalg.inv(poses[0]))
             if j == 0 and world.traffic is not None:
@@ -233,8 +248,9 @@ class SyntheticStreetDataset(Dataset):
             layout["image" + suffix] = ((H, W, 3), "uint8")
             if j == 0 or self.prev_stereo:
                 layout["image" + suffix + "_stereo"] = ((H, W, 3), "uint8")
-            layout["depth_gt" + suffix] = ((1, H, W), "float32")
-            layout["normals_gt" + suffix] = ((3, H, W), "float32")
+            if j == 0 or self.prev_ground_truth:
+                layout["depth_gt" + suffix] = ((1, H, W), "float32")
+                layout["normals_gt" + suffix] = ((3, H, W), "float32")
             if j >= 1:
                 layout["pose_gt" if j == 1 else f"pose_gt_{j}"] = ((4, 4), "float32")
             if j == 0 and self.moving_cars > 0:
@@ -252,8 +268,11 @@ class SyntheticStreetDataset(Dataset):
             return image
         rng = np.random.default_rng([*key, 2, frame + _FRAME_OFFSET, cam])
         gain = rng.uniform(1.0 - self.exposure_jitter, 1.0 + self.exposure_jitter)
-        noise = rng.standard_normal(image.shape, dtype=np.float32) * np.float32(self.noise_std)
-        return np.clip(image * np.float32(gain) + noise, 0.0, 1.0)
+        if self._noise_table is None:
+            self._noise_table = _normal_quantiles() * np.float32(self.noise_std)
+        noise = self._noise_table.take(rng.integers(0, 1 << 16, size=image.shape, dtype=np.uint16))
+        noise += image * np.float32(gain)
+        return np.clip(noise, 0.0, 1.0, out=noise)
 
     def colour_map(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """The photometric augmentation of sample ``index``, ``x -> clip(A x + b, 0, 1)`` per pixel of every image
@@ -270,6 +289,16 @@ class SyntheticStreetDataset(Dataset):
         A = (towards_grey @ np.diag(gains) * contrast).astype(np.float32)
         b = (towards_grey @ np.full(3, 0.5 - 0.5 * contrast)).astype(np.float32)
         return A, b
+
+
+@lru_cache(maxsize=1)
+def _normal_quantiles() -> np.ndarray:
+    """The 2**16 quantiles of the standard normal at (k + 1/2) / 2**16, float32: a uniform 16-bit index into them is a
+    Gaussian draw to within 2**-16 in probability (tails cut at 4.32 sigma), at a quarter of the CPU of numpy's
+    ziggurat for an image's 10**5 values (docs/benchmarks.md, "The truth at t-1 left out")."""
+    from scipy.special import ndtri
+
+    return ndtri((np.arange(1 << 16) + 0.5) / (1 << 16)).astype(np.float32)
 
 
 def _suffix(j: int) -> str:
