@@ -8,8 +8,9 @@ samples/s decoding files gives than rendering them). Run (one core, numpy and to
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 taskset -c 0 python benchmarks/bench_renderer.py
 
 ``--cache``: the render cache instead (``SyntheticStreetDataset(cache_dir=...)``, training defaults: augmentation
-and sensor effects on, no right images at t-1), both codecs, against fresh rendering in the same run (and fresh
-rendering of all four views, ``prev_stereo=True``, the sample before 2026-12-18): samples/s rendering afresh, filling
+and sensor effects on, no right images and no depth and normals at t-1), both codecs, against fresh rendering in the same run (and
+fresh rendering of all four views with the truth at t-1, ``prev_stereo=True, prev_ground_truth=True``, the sample
+before 2026-12-18): samples/s rendering afresh, filling
 the cache (render + encode + write), reading it back from the page cache (warm) and from disk (cold: the files'
 pages are dropped first with posix_fadvise), the size of an entry, and the CPU a DataLoader worker spends per
 batch (items + collation + the copy into shared memory that hands the batch to the main process), fresh and from
@@ -119,11 +120,14 @@ def _loader_cpu_per_batch(ds: SyntheticStreetDataset, n: int, batch: int, collat
     return (w1 + m1 - w0 - m0) / (n // batch - 1)
 
 
-def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None, step_steps: int) -> None:
-    # The training split's defaults: augmentation, sensor effects, no right images at t-1 (data.prev_stereo)
-    options = {"augment": True, "sensor_effects": True, "prev_stereo": False}
+def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | None, step_steps: int,
+               repeats: int = 1) -> None:
+    # The training split's defaults: augmentation, sensor effects, no right images and no truth at t-1
+    # (data.prev_stereo, data.prev_ground_truth)
+    options = {"augment": True, "sensor_effects": True, "prev_stereo": False, "prev_ground_truth": False}
     fresh = SyntheticStreetDataset("train", n + 1, height, width, **options)
-    four_views = SyntheticStreetDataset("train", n + 1, height, width, **{**options, "prev_stereo": True})
+    four_views = SyntheticStreetDataset("train", n + 1, height, width,
+                                        **{**options, "prev_stereo": True, "prev_ground_truth": True})
     fresh[n], four_views[n]  # warm-up
     rows, sizes, cached = {"fresh render": _timed(lambda i: fresh[i], n)}, {}, {}
     rows["fresh, four views"] = _timed(lambda i: four_views[i], n)
@@ -149,14 +153,19 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
         # map; the main process then finishes them (on a GPU that runs on the device), counted as data here too
         eight_bit = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp, cache_codec="raw",
                                            deliver_8bit=True, **options)  # fmt: skip
-        for name, ds in (("fresh", fresh), ("fresh four views", four_views), *cached.items(), ("raw 8-bit", eight_bit)):
-            per_batch[name] = _loader_cpu_per_batch(ds, n, batch)
-        per_batch["raw 8-bit packed"] = _loader_cpu_per_batch(eight_bit, n, batch, packed_collate)
-        finish = _finish_cpu_per_batch(eight_bit, batches)
-        per_batch["raw 8-bit packed + finish"] = per_batch["raw 8-bit packed"] + finish[0]
         # The first pass as training has it: rendered afresh, handed over as 8-bit packed batches, then finished
         fresh_8bit = SyntheticStreetDataset("train", n + 1, height, width, deliver_8bit=True, **options)
-        per_batch["fresh 8-bit packed + finish"] = _loader_cpu_per_batch(fresh_8bit, n, batch, packed_collate) + finish[0]
+        loaders = [(name, ds, None) for name, ds in (("fresh", fresh), ("fresh four views", four_views),
+                                                     *cached.items(), ("raw 8-bit", eight_bit))]
+        loaders += [("raw 8-bit packed", eight_bit, packed_collate), ("fresh 8-bit packed", fresh_8bit, packed_collate)]
+        passes = {name: [] for name, _, _ in loaders}
+        for _ in range(repeats):  # interleaved, so a machine that gets busier or quieter affects all alike
+            for name, ds, collate_fn in loaders:
+                passes[name].append(_loader_cpu_per_batch(ds, n, batch, collate_fn))
+        per_batch = {name: float(np.median(t)) for name, t in passes.items()}
+        finish = _finish_cpu_per_batch(eight_bit, batches)
+        for name in ("raw 8-bit packed", "fresh 8-bit packed"):
+            per_batch[f"{name} + finish"] = per_batch.pop(name) + finish[0]
         step = _step_seconds(cached["raw"], batches, step_steps) if step_steps else None
     fresh_rate = 2 * n / (rows["fresh render"][0] + rows["fresh render, again"][0])
     print(f"\n{height}x{width}, augment + sensor effects, {n} samples, one core")
@@ -173,7 +182,8 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
           + f" (fresh / four views x{per_batch['fresh'] / per_batch['fresh four views']:.2f}, "
           f"fresh / raw x{per_batch['fresh'] / per_batch['raw']:.1f}, "
           f"compressed / raw x{per_batch['compressed'] / per_batch['raw']:.1f}, "
-          f"raw / raw 8-bit packed + finish x{per_batch['raw'] / per_batch['raw 8-bit packed + finish']:.2f})")
+          f"raw / raw 8-bit packed + finish x{per_batch['raw'] / per_batch['raw 8-bit packed + finish']:.2f}; "
+          f"medians of {repeats} passes)")
     print(f"  finishing a batch of 8-bit images in the main process (finish_images, {finish[1]} threads): "
           f"{1e3 * finish[0]:.1f} ms CPU")
     if step is not None:
@@ -273,6 +283,8 @@ def main() -> None:
     parser.add_argument("--cache", action="store_true", help="the render cache against fresh rendering")
     parser.add_argument("--cache-root", default=None, help="where the temporary cache goes (--cache)")
     parser.add_argument("--batch", type=int, default=4, help="batch size of the per-batch CPU figure (--cache)")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="--cache: loader passes per dataset, interleaved; the per-batch figures are their medians")
     parser.add_argument("--sizes", nargs="+", default=["128x416", "160x608"], help="HxW resolutions")
     parser.add_argument("--step", type=int, default=0, metavar="STEPS",
                         help="--cache: also time this many training steps, the data's share of them (0: none)")
@@ -289,7 +301,7 @@ def main() -> None:
         return
     if args.cache:
         for h, w in sizes:
-            cache_mode(h, w, args.n, args.batch, args.cache_root, args.step)
+            cache_mode(h, w, args.n, args.batch, args.cache_root, args.step, args.repeats)
         return
     for h, w in sizes:
         for augment, sensor in ((False, False), (True, True)):

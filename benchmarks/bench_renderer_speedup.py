@@ -8,8 +8,9 @@ both alike. Per round and implementation, on one thread, after one warm-up sampl
 
 - ``dataset``: ``SyntheticStreetDataset.__getitem__`` of that tree with augment and sensor effects on (the training
   default), i.e. what a DataLoader worker does per sample;
-- ``render``: the renderer alone, what a sample asks of it: the sample's world plus its four views (stereo pairs
-  at t and t-1), without the dataset's sensor noise, augmentation and tensor conversion.
+- ``render``: the renderer alone, what a sample asks of it: the sample's world plus its views (stereo pairs at t
+  and t-1; ``--training``: the training config's three, without the right image at t-1), without the dataset's
+  sensor noise, augmentation and tensor conversion.
 
 Printed: medians over the rounds of samples per wall-clock second and per CPU second of the process (the latter
 is less sensitive to other jobs on a shared machine), and new / old.
@@ -32,10 +33,12 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Runs in a fresh interpreter: argv = root, height, width, first index, count.
+# Runs in a fresh interpreter: argv = root, height, width, first index, count, dataset options (JSON; those the
+# tree's dataset does not take are dropped).
 WORKER = r"""
 import inspect, json, os, sys, time
 root, height, width, first, count = sys.argv[1], *map(int, sys.argv[2:6])
+options = json.loads(sys.argv[6])
 sys.path.insert(0, root)
 import numpy as np
 import torch
@@ -44,7 +47,8 @@ import selfsup_geo.data.synthetic as syn
 if not os.path.samefile(os.path.dirname(syn.__file__), os.path.join(root, "selfsup_geo", "data", "synthetic")):
     raise SystemExit(f"selfsup_geo imported from {syn.__file__}, not from {root}")
 Dataset = syn.SyntheticStreetDataset
-extra = {"cache_dir": None} if "cache_dir" in inspect.signature(Dataset).parameters else {}
+accepted = inspect.signature(Dataset).parameters
+extra = {k: v for k, v in {"cache_dir": None, **options}.items() if k in accepted}
 indices = range(first, first + count)
 def timed(fn):
     wall, cpu = time.perf_counter(), time.process_time()
@@ -54,20 +58,22 @@ def timed(fn):
 ds = Dataset("train", first + count + 1, height, width, augment=True, **extra)
 def render(i):
     world = ds.world(i)
-    for frame in ds.frames(i):
+    for j, frame in enumerate(ds.frames(i)):
         pose = world.camera_pose(frame)
         world.render(pose, ds.K, height, width)
-        world.render(ds.T_stereo @ pose, ds.K, height, width)
+        if j == 0 or getattr(ds, "prev_stereo", True):
+            world.render(ds.T_stereo @ pose, ds.K, height, width)
 ds[first + count]  # warm-up: first-call costs
 render(first + count)
 print(json.dumps({"dataset": timed(ds.__getitem__), "render": timed(render)}))
 """
 
 
-def measure(root: Path, height: int, width: int, first: int, count: int) -> dict[str, list[float]]:
+def measure(root: Path, height: int, width: int, first: int, count: int, options: dict) -> dict[str, list[float]]:
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     env.pop("PYTHONPATH", None)
-    out = subprocess.run([sys.executable, "-c", WORKER, str(root), str(height), str(width), str(first), str(count)],
+    out = subprocess.run([sys.executable, "-c", WORKER, str(root), str(height), str(width), str(first), str(count),
+                          json.dumps(options)],
                          capture_output=True, text=True, env=env, cwd=root, check=False)  # fmt: skip
     if out.returncode != 0:
         raise RuntimeError(f"worker for {root} failed:\n{out.stderr[-3000:]}")
@@ -99,10 +105,14 @@ def main() -> None:
     parser.add_argument(
         "--n", type=int, default=6, help="samples per round and implementation (new ones each round)"
     )
+    parser.add_argument("--training", action="store_true",
+                        help="the training config's sample (conf/data/synthetic.yaml: no right images and no truth at "
+                             "t-1, 8-bit delivery) instead of the dataset's defaults (all four views)")
     args = parser.parse_args()
+    options = {"prev_stereo": False, "prev_ground_truth": False, "deliver_8bit": True} if args.training else {}
     roots = {"old": args.old.resolve(), "new": args.new.resolve()}
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}; "
-          f"{time.strftime('%Y-%m-%d %H:%M')}; one thread per process")  # fmt: skip
+          f"{time.strftime('%Y-%m-%d %H:%M')}; one thread per process; dataset options {options or 'defaults'}")
     for name, root in roots.items():
         print(f"{name}: {root} ({describe(root)})")
     for size in args.sizes:
@@ -110,7 +120,7 @@ def main() -> None:
         rates = {name: {"dataset": [], "render": []} for name in roots}
         for r in range(args.rounds):
             for name in list(roots) if r % 2 == 0 else list(roots)[::-1]:
-                result = measure(roots[name], height, width, r * args.n, args.n)
+                result = measure(roots[name], height, width, r * args.n, args.n, options)
                 for what, rate in result.items():
                     rates[name][what].append(rate)
         for what in ("dataset", "render"):
