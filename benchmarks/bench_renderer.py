@@ -24,6 +24,9 @@ not skew them; wall times are printed too. The cache lives in a temporary direct
 default trainer config's module, ``loss=full``, torch's default threads, batches from the cache): its CPU and wall
 time per batch, against which the data's CPU per batch is printed.
 
+``--views``: the CPU of one rendered view at each size, and its split into a fixed cost per view and a cost per pixel
+(``--n`` streets, best of three passes).
+
 ``--quantisation``: what rounding the images to 8 bits (as the dataset does, with or without the cache) changes in
 their statistics: the left image at t of ``--n`` samples at the first size, as rendered (float) and as delivered.
 """
@@ -277,6 +280,31 @@ def quantisation_mode(height: int, width: int, n: int) -> None:
             print(f"    {name:5}: " + ", ".join(f"{k} {v:.4f}" for k, v in means.items()))
 
 
+def view_mode(sizes: list[tuple[int, int]], n: int) -> None:
+    """CPU per rendered view (``SyntheticWorld.render``, the left camera at t of ``n`` streets, best of three passes)
+    at each size, and a least-squares fit ms = fixed + per-pixel * pixels over the sizes."""
+    from selfsup_geo.data.synthetic import SyntheticWorld, kitti_intrinsics
+
+    worlds = [SyntheticWorld.for_frames((0, 0, i), [0, -1]) for i in range(n)]
+    pixels, ms = [], []
+    for H, W in sizes:
+        K = kitti_intrinsics(H, W)
+        for world in worlds[:2]:  # warm-up
+            world.render(world.camera_pose(0), K, H, W)
+        passes = []
+        for _ in range(3):
+            cpu = time.process_time()
+            for world in worlds:
+                world.render(world.camera_pose(0), K, H, W)
+            passes.append((time.process_time() - cpu) / n)
+        pixels.append(H * W)
+        ms.append(1e3 * min(passes))
+        print(f"  {H}x{W}: {ms[-1]:6.2f} ms per view, {1e6 * ms[-1] / (H * W):7.1f} ns per pixel")
+    if len(sizes) > 1:
+        per_pixel, fixed = np.polyfit(pixels, ms, 1)
+        print(f"  fit over the sizes: {fixed:.2f} ms fixed per view + {1e6 * per_pixel:.1f} ns per pixel")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=40, help="samples per resolution")
@@ -289,6 +317,8 @@ def main() -> None:
     parser.add_argument("--step", type=int, default=0, metavar="STEPS",
                         help="--cache: also time this many training steps, the data's share of them (0: none)")
     parser.add_argument("--quantisation", action="store_true", help="what the 8-bit images change")
+    parser.add_argument("--views", action="store_true",
+                        help="CPU per rendered view at each size and its fixed / per-pixel split (--n streets)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
@@ -298,6 +328,9 @@ def main() -> None:
     sizes = [tuple(int(v) for v in size.split("x")) for size in args.sizes]
     if args.quantisation:
         quantisation_mode(*sizes[0], args.n)
+        return
+    if args.views:
+        view_mode(sizes, args.n)
         return
     if args.cache:
         for h, w in sizes:

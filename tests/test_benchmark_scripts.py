@@ -37,6 +37,8 @@ def _run(script: str, *args: str) -> str:
     ("bench_loss_speedup.py", ["--old", str(REPO), "--sizes", "32x96", "--rounds", "1", "--repeats", "1", "--",
                                *SMALL], "relative difference 0.0e+00"),
     ("bench_renderer.py", ["--cache", "--n", "8", "--sizes", "32x96", "--step", "1"], "data raw"),
+    ("bench_renderer.py", ["--views", "--n", "1", "--sizes", "16x52", "32x104"], "fixed per view"),
+    ("bench_sensor_noise.py", ["--sizes", "16x52", "--images", "1", "--repeats", "1"], "kurtosis"),
     ("profile_step.py", ["--runs", "1", "--top", "3", "data.height=32", "data.width=96", *SMALL], "full / nets-only"),
 ])
 def test_benchmark_script_runs(script, args, expected):
