@@ -35,10 +35,10 @@ pin_memory: null        # null: pin when CUDA is available
 # job and worker; bit for bit the same tensors. Size: see cache_codec below.
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}
-# How an entry is stored: raw (the arrays' bytes: 2.35 MB per sample at 128x416, 4.7 GB per 2000 training samples;
-# nothing to decode; with 8-bit transfer and packed batches a training batch's data is 1.6% of the step's CPU) or
-# compressed (PNG images, zlib floats: 0.67 MB, 1.3 GB per 2000; 4.7% of the step with float images). Each codec has
-# its own entries, so switching re-renders once.
+# How an entry is stored: raw (the arrays' bytes: 1.33 MB per sample at 128x416 with the options above, 2.7 GB per
+# 2000 training samples; nothing to decode; with 8-bit transfer and packed batches a training batch's data is 1.1% of
+# the step's CPU) or compressed (PNG images, zlib floats: 0.43 MB, 0.87 GB per 2000; 3% of the step with float images).
+# Each codec has its own entries, so switching re-renders once.
 cache_codec: raw
 # The training split's images leave the workers as 8-bit bytes with their colour map, and the datamodule's
 # on_after_batch_transfer makes them float images on the device (selfsup_geo/data/images.py): a quarter of the bytes through shared memory and to
