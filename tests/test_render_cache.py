@@ -47,6 +47,7 @@ def _no_render(*args, **kwargs):
         {"num_prev_frames": 2, "augment": True, "prev_stereo": False},
         {"num_prev_frames": 2, "augment": True, "prev_stereo": False, "prev_ground_truth": False},  # training's
         {"prev_ground_truth": False, "cache_codec": "compressed"},
+        {"reference_only": True, "moving_cars": 1.0},
     ],
 )
 def test_cached_sample_equals_fresh_render(tmp_path, options):
@@ -92,6 +93,7 @@ VARIANTS = {
     "exposure_jitter": {"exposure_jitter": 0.1},
     "prev_stereo": {"prev_stereo": False},
     "prev_ground_truth": {"prev_ground_truth": False},
+    "reference_only": {"reference_only": True},
 }
 
 

@@ -155,6 +155,7 @@ def test_sensor_effects_are_mild():
         ({"seed": -1}, "seed"),
         ({"prev_stereo": "no"}, "prev_stereo"),
         ({"prev_ground_truth": 1}, "prev_ground_truth"),
+        ({"reference_only": None}, "reference_only"),
     ],
 )
 def test_bad_arguments_name_the_argument(kwargs, name):
@@ -322,3 +323,46 @@ def test_sensor_noise_is_gaussian_with_its_std_keyed_and_independent_per_camera(
     for a, b in ((0, 1), (0, 2), (1, 2)):
         assert abs(np.corrcoef(draws[a].ravel(), draws[b].ravel())[0, 1]) < 0.03
     assert np.array_equal(ds._sensor(grey, key, 0, 0), draws[0])
+
+
+@pytest.mark.parametrize("moving_cars", [0.0, 1.0])
+def test_reference_only_delivers_the_scored_view_bit_for_bit_and_renders_one_view(moving_cars):
+    """reference_only=True: the left image at t, its truth (and the moving-car keys), bit for bit the full sample's;
+    one view rendered."""
+    full, lean = small("test", moving_cars=moving_cars), small("test", moving_cars=moving_cars, reference_only=True)
+    expected = {"image", "depth_gt", "normals_gt", "K", "T_stereo"} | (
+        {"moving_mask", "moving_id", "scene_flow"} if moving_cars else set())
+    for i in range(2):
+        a, b = full[i], lean[i]
+        assert set(b) == expected
+        for k, x in b.items():
+            assert x.dtype == a[k].dtype and torch.equal(x, a[k]), k
+    renders = []
+    original = SyntheticWorld.render
+
+    def counting(self, *args, **kwargs):
+        renders.append(1)
+        return original(self, *args, **kwargs)
+
+    SyntheticWorld.render = counting
+    try:
+        lean.render(0)
+        assert len(renders) == 1
+    finally:
+        SyntheticWorld.render = original
+
+
+def test_training_config_scores_the_test_split_without_its_loss(tmp_path):
+    """conf/data/synthetic.yaml: test_loss false, so the test split renders the scored view only and the test logs
+    the metrics without test/loss; data.test_loss=true brings the loss back."""
+    from selfsup_geo.config import compose
+
+    cfg = compose(["paths.output_dir=/tmp/unused", "data.height=32", "data.width=96", "data.cache_dir=null"])
+    assert cfg.data.test_loss is False
+    dm = instantiate(cfg.data)
+    assert "image_prev" not in dm.test_set[0] and "image_prev" in dm.val_set[0]
+    with_loss = instantiate(compose(["paths.output_dir=/tmp/unused", "data.height=32", "data.width=96",
+                                     "data.cache_dir=null", "data.test_loss=true"]).data)
+    assert "image_prev" in with_loss.test_set[0]
+    with pytest.raises(ValueError, match="test_loss"):
+        SyntheticDataModule(test_loss="no")

@@ -48,6 +48,7 @@ def test_main_job_writes_its_run_directory(tiny_overrides, tmp_path):
     assert list((tmp_path / "checkpoints").glob("best-*.ckpt"))
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
     assert "test/abs_rel" in metrics and math.isfinite(metrics["test/abs_rel"])
+    assert not any(k.startswith("test/loss") for k in metrics)  # data.test_loss=false: the scored view only
     assert math.isfinite(metrics["untrained/abs_rel"])  # the untrained net, validated before training
     ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)
     assert ckpt["selfsup_geo_config"]["model"]["depth_net"]["encoder"] == "resnet18_small"

@@ -30,6 +30,10 @@ prev_stereo: false
 # evaluation, and 39% of a sample's bytes as float32 maps (cache, shared memory, device). false: left out, every other
 # tensor bit for bit the same. true to use them in a term or metric of your own.
 prev_ground_truth: false
+# The loss on the test split (test/loss and its terms): it needs every view of a sample, the test metrics only the left
+# image at t. false: the test split renders that one view (a third of its rendering, no loss pass), the metrics bit for
+# bit the same. true to log the test loss.
+test_loss: false
 pin_memory: null        # null: pin when CUDA is available
 # Render cache (docs/data.md, "Render cache"): each sample is rendered once and read back by every later run, sweep
 # job and worker; bit for bit the same tensors. Size: see cache_codec below.

@@ -20,7 +20,9 @@ class SyntheticDataModule(SplitDataModule):
     float images on the device by ``on_after_batch_transfer`` (``selfsup_geo.data.finish_images``, ``data/images.py``);
     validation and test always come as floats. ``prev_stereo`` (True here, False in that config: no loss term of
     the paper reads them) renders the right images of the previous frames, ``prev_ground_truth`` (likewise) delivers
-    the depth and normals of the previous frames. Batches are collated into one shared-memory buffer per dtype
+    the depth and normals of the previous frames. ``test_loss`` (True here, False in that config) gives the test split
+    every view the loss needs; False renders only the view the test metrics read (``reference_only``), and the test
+    logs the metrics without ``test/loss*``. Batches are collated into one shared-memory buffer per dtype
     (``data/collate.py``).
     """
 
@@ -50,6 +52,7 @@ class SyntheticDataModule(SplitDataModule):
         plain_share: float = 0.0,
         prev_stereo: bool = True,
         prev_ground_truth: bool = True,
+        test_loss: bool = True,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -67,4 +70,7 @@ class SyntheticDataModule(SplitDataModule):
         self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, deliver_8bit=transfer_8bit,
                                                 **common)
         self.val_set = SyntheticStreetDataset("val", num_val, **common)
-        self.test_set = SyntheticStreetDataset("test", num_test, **common)
+        if not isinstance(test_loss, bool):
+            raise ValueError(f"test_loss must be true or false, got {test_loss!r}")
+        # Without the test loss the test split needs, and renders, the reference view only (what the metrics read).
+        self.test_set = SyntheticStreetDataset("test", num_test, reference_only=not test_loss, **common)

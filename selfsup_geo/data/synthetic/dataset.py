@@ -88,6 +88,10 @@ class SyntheticStreetDataset(Dataset):
             ``normals_gt_prev`` and their ``_{j}`` twins). No loss term, metric or evaluation reads them, and as
             float32 maps they are 39% of a sample's bytes (in the cache, through shared memory, to the device);
             False leaves them out, everything else bit for bit the same. True (default) delivers them.
+        reference_only: deliver only what the metrics read: the left image at t and its truth (``image``,
+            ``depth_gt``, ``normals_gt``, ``K``, ``T_stereo``, and with moving cars ``moving_mask``, ``moving_id``,
+            ``scene_flow``), one view rendered instead of three or four; bit for bit the full sample's tensors.
+            The loss needs the other views, so a split built this way is scored but has no loss. False (default).
         deliver_8bit: images as the camera's bytes, (3,H,W) uint8, and the augmentation (if any) as the keys
             ``colour_matrix`` (3,3) and ``colour_offset`` (3,) instead of applied; ``selfsup_geo.data.finish_images``
             turns them into the float images below, on the device (``data/images.py``). False (default): floats.
@@ -126,6 +130,7 @@ class SyntheticStreetDataset(Dataset):
         plain_share: float = 0.0,
         prev_stereo: bool = True,
         prev_ground_truth: bool = True,
+        reference_only: bool = False,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -145,6 +150,9 @@ class SyntheticStreetDataset(Dataset):
         if not isinstance(prev_ground_truth, (bool, np.bool_)):
             raise ValueError(f"prev_ground_truth must be true or false, got {prev_ground_truth!r}")
         self.prev_ground_truth = bool(prev_ground_truth)
+        if not isinstance(reference_only, (bool, np.bool_)):
+            raise ValueError(f"reference_only must be true or false, got {reference_only!r}")
+        self.reference_only = bool(reference_only)
         self.noise_std = _non_negative("noise_std", noise_std)
         self._noise_table = None  # noise_std times the normal quantiles, made when first needed
         self.exposure_jitter = _non_negative("exposure_jitter", exposure_jitter)
@@ -165,6 +173,7 @@ class SyntheticStreetDataset(Dataset):
             **({"plain_share": self.plain_share} if self.plain_share > 0 else {}),
             **({} if self.prev_stereo else {"prev_stereo": False}),
             **({} if self.prev_ground_truth else {"prev_ground_truth": False}),
+            **({"reference_only": True} if self.reference_only else {}),
         }  # fmt: skip
         self.cache_codec = check_codec(cache_codec)
         self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION, self.cache_codec)
@@ -222,9 +231,11 @@ class SyntheticStreetDataset(Dataset):
         poses = [world.camera_pose(f) for f in frames]
         arrays: dict[str, np.ndarray] = {}
         for j, (frame, pose) in enumerate(zip(frames, poses)):
+            if j >= 1 and self.reference_only:
+                break
             now = world.at(frame)  # the moving cars where they are at this frame (the world itself if static)
             views = [(0, now.render(pose, self.K, self.height, self.width))]
-            if j == 0 or self.prev_stereo:
+            if (j == 0 or self.prev_stereo) and not self.reference_only:
                 views.append((1, now.render(self.T_stereo @ pose, self.K, self.height, self.width)))
             left, suffix = views[0][1], _suffix(j)
             for cam, view in views:
@@ -244,10 +255,10 @@ class SyntheticStreetDataset(Dataset):
         """Names, shapes and dtypes of the arrays of :meth:`render`, in the order of a sample's keys."""
         H, W = self.height, self.width
         layout: dict[str, tuple[tuple[int, ...], str]] = {}
-        for j in range(self.num_prev_frames + 1):
+        for j in range(1 if self.reference_only else self.num_prev_frames + 1):
             suffix = _suffix(j)
             layout["image" + suffix] = ((H, W, 3), "uint8")
-            if j == 0 or self.prev_stereo:
+            if (j == 0 or self.prev_stereo) and not self.reference_only:
                 layout["image" + suffix + "_stereo"] = ((H, W, 3), "uint8")
             if j == 0 or self.prev_ground_truth:
                 layout["depth_gt" + suffix] = ((1, H, W), "float32")
