@@ -70,7 +70,7 @@ def main() -> None:
         depths = {}
         with torch.no_grad():
             for name, module in runs.items():
-                depth = module._full_resolution(batch["image"], module.predict_geometry(batch))["depth"].float()
+                depth = module._full_resolution(batch["image"], None)["depth"].float()  # self(image): frame t only
                 depths[name] = depth.clamp(module.min_depth, module.max_depth)
                 too_far = (depths[name] > 2 * gt)[valid].float().mean()
                 line += f"; {name}: {float(too_far):.2f} of pixels > 2x too far"
