@@ -1,7 +1,7 @@
 """The sensor effects of one image: normal quantiles drawn by 16-bit indices against numpy's ziggurat, same run.
 
 ``SyntheticStreetDataset._sensor`` (exposure gain and Gaussian noise of one (3,H,W) exposure) draws its noise as one
-of the 2**16 equally likely quantiles of the standard normal per value (``dataset._normal_quantiles``); before
+of the 2**16 equally likely quantiles of the standard normal per value (``photometry.normal_quantiles``); before
 2026-12-24 it drew ``rng.standard_normal(..., dtype=float32)`` (numpy's ziggurat). Both are timed on the same
 rendered images, interleaved, one thread; the statistics of both on a mid-grey image say that the noise is the
 same distribution (std, kurtosis, extremes):

@@ -22,6 +22,23 @@ def small(split="train", n=4, **kwargs):
     return SyntheticStreetDataset(split, n, H, W, **{"sensor_effects": False, **kwargs})
 
 
+def _views_rendered(dataset, index):
+    """How many views ``dataset.render(index)`` asks of ``SyntheticWorld.render``."""
+    renders = []
+    original = SyntheticWorld.render
+
+    def counting(self, *args, **kwargs):
+        renders.append(1)
+        return original(self, *args, **kwargs)
+
+    SyntheticWorld.render = counting
+    try:
+        dataset.render(index)
+    finally:
+        SyntheticWorld.render = original
+    return len(renders)
+
+
 @pytest.fixture(scope="module")
 def sample():
     return small(num_prev_frames=2)[1]
@@ -227,19 +244,7 @@ def test_without_prev_stereo_only_the_previous_right_images_are_missing(deliver_
         assert set(a) - set(b) == {"image_prev_stereo", "image_prev_2_stereo"} and set(b) <= set(a)
         for k, x in b.items():
             assert x.dtype == a[k].dtype and torch.equal(x, a[k]), k
-    renders = []
-    original = SyntheticWorld.render
-
-    def counting(self, *args, **kwargs):
-        renders.append(1)
-        return original(self, *args, **kwargs)
-
-    SyntheticWorld.render = counting
-    try:
-        lean.render(0)
-        assert len(renders) == 4  # left and right at t, left at t-1 and t-2
-    finally:
-        SyntheticWorld.render = original
+    assert _views_rendered(lean, 0) == 4  # left and right at t, left at t-1 and t-2
 
 
 def test_training_config_leaves_out_prev_stereo_and_a_term_that_needs_it_is_told_how(monkeypatch):
@@ -309,7 +314,7 @@ def test_training_config_leaves_out_the_previous_truth_and_a_term_that_needs_it_
 
 
 def test_sensor_noise_is_gaussian_with_its_std_keyed_and_independent_per_camera():
-    """The noise is drawn as normal quantiles (``_normal_quantiles``): a Gaussian of std noise_std (kurtosis 3),
+    """The noise is drawn as normal quantiles (``photometry.normal_quantiles``): a Gaussian of std noise_std (kurtosis 3),
     the same draw for the same (scene, frame, camera), independent between cameras and frames."""
     ds = small(sensor_effects=True, noise_std=0.02)
     grey = np.full((3, H, W), 0.5, np.float32)  # far from the clip at 0 and 1
@@ -337,19 +342,7 @@ def test_reference_only_delivers_the_scored_view_bit_for_bit_and_renders_one_vie
         assert set(b) == expected
         for k, x in b.items():
             assert x.dtype == a[k].dtype and torch.equal(x, a[k]), k
-    renders = []
-    original = SyntheticWorld.render
-
-    def counting(self, *args, **kwargs):
-        renders.append(1)
-        return original(self, *args, **kwargs)
-
-    SyntheticWorld.render = counting
-    try:
-        lean.render(0)
-        assert len(renders) == 1
-    finally:
-        SyntheticWorld.render = original
+    assert _views_rendered(lean, 0) == 1
 
 
 def test_training_config_scores_the_test_split_without_its_loss(tmp_path):

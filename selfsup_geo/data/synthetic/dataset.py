@@ -6,8 +6,7 @@ splits never share a scene, and all randomness (scene, sensor noise, augmentatio
 ``numpy.random.default_rng`` seeded with such keys, never from global state. The same sample comes back in any
 process, with any number of workers, in any order.
 
-Images are 8-bit, as a camera's are: the rendered, exposed and noisy image is rounded to k / 255 before the
-(float) augmentation, with or without the render cache. The cache (``cache_dir``, ``cache.py``) stores exactly
+Images are 8-bit, as a camera's are: exposed, noisy, rounded to k / 255, then augmented (``photometry.py``). The cache (``cache_dir``, ``cache.py``) stores exactly
 what the renderer produces before augmentation (8-bit images, float32 depth, normals and poses), so a sample read
 from it is bit for bit the sample rendered afresh.
 """
@@ -16,7 +15,6 @@ from __future__ import annotations
 
 import inspect
 import os
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -28,13 +26,13 @@ from ...geometry import stereo_transform
 from ..images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
+from .photometry import colour_map, expose, normal_quantiles, to_8bit
 from .plain import check_plain_share
 from .traffic import check_moving_cars, scene_flow
 from .world import SyntheticWorld
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
 _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); SeedSequence wants >= 0
-_LUMA = np.array([0.299, 0.587, 0.114], np.float32)
 # The version of the code that produces a sample (render cache key): computed when the renderer is imported, so it
 # describes the code this process runs even if the sources are edited later.
 CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}",
@@ -67,7 +65,7 @@ class SyntheticStreetDataset(Dataset):
             colour map for all images of a sample, never applied to ground truth; keyed on (seed, split, index),
             so it is fixed per sample (epoch-independent).
         sensor_effects: per-image exposure gain and Gaussian noise, keyed on (scene, frame, camera) (the noise drawn as
-            one of 2**16 equally likely normal quantiles per value: ``_normal_quantiles``).
+            one of 2**16 equally likely normal quantiles per value: ``photometry.normal_quantiles``).
         noise_std: std of the sensor noise (image units). exposure_jitter: gain drawn in [1 - j, 1 + j].
         moving_cars: p in [0, 1]: each driving lane moves, and a lead car moves with the camera, with probability p
             (``traffic``; docs/data.md, "Moving cars"). 0 (default): the static world; > 0 adds the keys below.
@@ -240,7 +238,7 @@ class SyntheticStreetDataset(Dataset):
             left, suffix = views[0][1], _suffix(j)
             for cam, view in views:
                 image = self._sensor(view.image.transpose(2, 0, 1), key, frame, cam)  # (3,H,W), contiguous
-                arrays["image" + suffix + ("_stereo" if cam else "")] = _to_8bit(image)
+                arrays["image" + suffix + ("_stereo" if cam else "")] = to_8bit(image)
             if j == 0 or self.prev_ground_truth:
                 arrays["depth_gt" + suffix] = _float32(left.depth[None])
                 arrays["normals_gt" + suffix] = _float32(left.normals.transpose(2, 0, 1))
@@ -278,49 +276,20 @@ class SyntheticStreetDataset(Dataset):
         """Exposure gain and noise of one (3,H,W) exposure, keyed on the physical frame (a drive stays consistent)."""
         if not self.sensor_effects:
             return image
-        rng = np.random.default_rng([*key, 2, frame + _FRAME_OFFSET, cam])
-        gain = rng.uniform(1.0 - self.exposure_jitter, 1.0 + self.exposure_jitter)
         if self._noise_table is None:
-            self._noise_table = _normal_quantiles() * np.float32(self.noise_std)
-        noise = self._noise_table.take(rng.integers(0, 1 << 16, size=image.shape, dtype=np.uint16))
-        noise += image * np.float32(gain)
-        return np.clip(noise, 0.0, 1.0, out=noise)
+            self._noise_table = normal_quantiles() * np.float32(self.noise_std)
+        rng = np.random.default_rng([*key, 2, frame + _FRAME_OFFSET, cam])
+        return expose(image, rng, self.exposure_jitter, self._noise_table)
 
     def colour_map(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """The photometric augmentation of sample ``index``, ``x -> clip(A x + b, 0, 1)`` per pixel of every image
-        of the sample: (A (3,3), b (3,)) float32. Pointwise, so warps between views stay exact.
-
-        Colour balance and brightness (gains), contrast about a fixed 0.5 and saturation about the luma are all
-        affine in the colour, so they fold into one 3x3 matrix and an offset.
-        """
-        rng = np.random.default_rng([self.seed, SPLITS[self.split], self._check(index), 3])
-        brightness, contrast, saturation = rng.uniform(0.8, 1.2, 3)
-        gains = rng.uniform(0.95, 1.05, 3) * brightness
-        # towards_grey @ x = grey + saturation (x - grey), grey = luma . x
-        towards_grey = saturation * np.eye(3) + (1.0 - saturation) * _LUMA[None, :]
-        A = (towards_grey @ np.diag(gains) * contrast).astype(np.float32)
-        b = (towards_grey @ np.full(3, 0.5 - 0.5 * contrast)).astype(np.float32)
-        return A, b
-
-
-@lru_cache(maxsize=1)
-def _normal_quantiles() -> np.ndarray:
-    """The 2**16 quantiles of the standard normal at (k + 1/2) / 2**16, float32: a uniform 16-bit index into them is a
-    Gaussian draw to within 2**-16 in probability (tails cut at 4.32 sigma), at a quarter of the CPU of numpy's
-    ziggurat for an image's 10**5 values (docs/benchmarks.md, "The truth at t-1 left out")."""
-    from scipy.special import ndtri
-
-    return ndtri((np.arange(1 << 16) + 0.5) / (1 << 16)).astype(np.float32)
+        of the sample: (A (3,3), b (3,)) float32 (``photometry.colour_map``). Pointwise, so warps between views stay
+        exact."""
+        return colour_map(np.random.default_rng([self.seed, SPLITS[self.split], self._check(index), 3]))
 
 
 def _suffix(j: int) -> str:
     return "" if j == 0 else "_prev" if j == 1 else f"_prev_{j}"
-
-
-def _to_8bit(image: np.ndarray) -> np.ndarray:
-    """(3,H,W) float in [0,1] -> (H,W,3) uint8, rounded to the nearest k / 255."""
-    levels = np.rint(np.clip(image, 0.0, 1.0) * np.float32(255)).astype(np.uint8)
-    return np.ascontiguousarray(levels.transpose(1, 2, 0))
 
 
 def _float32(a: np.ndarray) -> np.ndarray:
