@@ -36,7 +36,8 @@ normal:
   crop: garg
   match: frame           # frame: drop images mapped to a training frame | drive: to any frame of a training drive
   average: pixels        # pixels: pool all scored pixels | images: average per-image metrics
-  inpaint_solver: mixed_precision   # mixed_precision | nested_dissection | spsolve (same answer to 1e-6 m, slower)
+  inpaint_solver: mixed_precision   # mixed_precision (PARDISO if mkl is installed, else SuperLU) | mixed_precision_pardiso
+                                    # | mixed_precision_superlu | nested_dissection | spsolve (same answer to 1e-6 m, slower)
   gt_cache: null         # a folder to keep the inpainted GT normals in (re-used by later runs)
   max_images: null       # score only the first N kept images (quick checks)
 

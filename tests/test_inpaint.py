@@ -8,8 +8,15 @@ import pytest
 import scipy.sparse.linalg as spla
 
 from selfsup_geo.data import SyntheticWorld, kitti_intrinsics
-from selfsup_geo.eval import fill_depth_colorization
+from selfsup_geo.eval import fill_depth_colorization, inpaint
 from selfsup_geo.eval.inpaint import GREY_WEIGHTS, colorization_system, nested_dissection_order
+from selfsup_geo.eval.pardiso import pardiso_available, pardiso_unavailable_reason
+
+# The float32 LU of the mixed-precision solve, by each library that provides it. CI installs ``mkl``
+# (the test extra), so both run there; elsewhere PARDISO's cases are skipped with the reason.
+BACKENDS = ["mixed_precision_superlu",
+            pytest.param("mixed_precision_pardiso", marks=pytest.mark.skipif(
+                not pardiso_available(), reason=f"MKL PARDISO: {pardiso_unavailable_reason()}"))]
 
 
 def _reference_system(rgb, known, alpha):
@@ -54,13 +61,14 @@ def _render(h=48, w=160, key=(5, 1)):
     return world.render(world.camera_pose(0), kitti_intrinsics(h, w), h, w)
 
 
-def test_solvers_agree_with_a_plain_dense_solve():
+@pytest.mark.parametrize("mixed_solver", BACKENDS)
+def test_solvers_agree_with_a_plain_dense_solve(mixed_solver):
     view = _render(24, 60)
     rng = np.random.default_rng(1)
     depth = np.where((rng.random(view.depth.shape) < 0.1) & (view.depth > 0), view.depth, 0.0)
     fast = fill_depth_colorization(view.image, depth, solver="nested_dissection")
     plain = fill_depth_colorization(view.image, depth, solver="spsolve")
-    mixed = fill_depth_colorization(view.image, depth, solver="mixed_precision")
+    mixed = fill_depth_colorization(view.image, depth, solver=mixed_solver)
     A = colorization_system(view.image.astype(np.float64), depth > 0).toarray()
     dense = np.linalg.solve(A, (depth > 0).ravel() * depth.ravel()).reshape(depth.shape)
     np.testing.assert_allclose(fast, dense, rtol=1e-9)
@@ -80,22 +88,46 @@ def _kitti_like_frame(h=60, w=200, density=0.05, seed=4):
     return view.image, np.where(keep, view.depth, 0.0).astype(np.float64)
 
 
-def test_mixed_precision_default_matches_spsolve_to_1e_4_m_without_falling_back():
+@pytest.mark.parametrize("solver", ["mixed_precision", *BACKENDS])
+def test_mixed_precision_default_matches_spsolve_to_1e_4_m_without_falling_back(solver):
     rgb, depth = _kitti_like_frame()
     assert 0.03 < np.mean(depth > 0) < 0.06 and depth.max() > 40
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no fallback warning: the refinement converged
-        mixed = fill_depth_colorization(rgb, depth)  # the default solver
+        mixed = fill_depth_colorization(rgb, depth, solver=solver)
     plain = fill_depth_colorization(rgb, depth, solver="spsolve")
     assert np.abs(mixed - plain).max() <= 1e-4
-    assert np.abs(mixed - plain).max() <= 1e-6  # the default tol leaves far less than the 1e-4 m asked for
+    # The default tol: the last correction <= 1e-8 of max depth (~1e-6 m here); the error left is a fraction of
+    # that, far less than the 1e-4 m asked for.
+    assert np.abs(mixed - plain).max() <= inpaint.REFINE_TOL * depth.max()
 
 
+def test_the_default_solver_takes_pardiso_when_mkl_is_there_and_superlu_otherwise(monkeypatch):
+    rgb, depth = _kitti_like_frame(30, 90)
+    used = []
+    real = inpaint._float32_lu
+
+    def spy(A, shape, order, backend):
+        used.append(backend)
+        return real(A, shape, order, backend)
+
+    monkeypatch.setattr(inpaint, "_float32_lu", spy)
+    fill_depth_colorization(rgb, depth)
+    assert used == ["pardiso" if pardiso_available() else "superlu"]
+    monkeypatch.setattr(inpaint, "pardiso_available", lambda: False)
+    monkeypatch.setattr(inpaint, "pardiso_unavailable_reason", lambda: "mkl_rt not found (test)")
+    fill_depth_colorization(rgb, depth)
+    assert used[-1] == "superlu"
+    with pytest.raises(RuntimeError, match=r"needs MKL PARDISO: mkl_rt not found \(test\).*SuperLU"):
+        fill_depth_colorization(rgb, depth, solver="mixed_precision_pardiso")
+
+
+@pytest.mark.parametrize("solver", BACKENDS)
 @pytest.mark.parametrize("kwargs", [{"maxiter": 0}, {"maxiter": 1, "tol": 0.0}])
-def test_mixed_precision_warns_and_falls_back_to_the_exact_solve_when_refinement_does_not_converge(kwargs):
+def test_mixed_precision_warns_and_falls_back_to_the_exact_solve_when_refinement_does_not_converge(kwargs, solver):
     rgb, depth = _kitti_like_frame()
     with pytest.warns(RuntimeWarning, match="falling back to the float64 direct solve"):
-        filled = fill_depth_colorization(rgb, depth, solver="mixed_precision", **kwargs)
+        filled = fill_depth_colorization(rgb, depth, solver=solver, **kwargs)
     exact = fill_depth_colorization(rgb, depth, solver="nested_dissection")
     np.testing.assert_array_equal(filled, exact)  # the fallback is the float64 direct solve itself
     plain = fill_depth_colorization(rgb, depth, solver="spsolve")
@@ -171,7 +203,7 @@ def test_depth_edge_that_is_an_image_edge_stays_sharp():
         (np.zeros((4, 5, 3)), np.full((4, 5), np.nan), {}, "1 non-finite|20 non-finite"),
         (np.zeros((4, 5, 3)), -np.ones((4, 5)), {}, "20 negative"),
         (np.zeros((4, 5, 3)), np.zeros((4, 5)), {}, "no known pixel"),
-        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"solver": "cg"}, "solver must be one of mixed_precision, nested"),
+        (np.zeros((4, 5, 3)), np.ones((4, 5)), {"solver": "cg"}, "solver must be one of mixed_precision, mixed_precision_pardiso"),
         (np.zeros((4, 5, 3)), np.ones((4, 5)), {"tol": -1.0}, "tol must be a finite number >= 0"),
         (np.zeros((4, 5, 3)), np.ones((4, 5)), {"tol": np.inf}, "tol must be a finite number >= 0"),
         (np.zeros((4, 5, 3)), np.ones((4, 5)), {"maxiter": 2.5}, "maxiter must be an integer >= 0"),

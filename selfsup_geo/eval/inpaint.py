@@ -25,13 +25,18 @@ fill-reducing order for grid graphs, and SuperLU factorises in that order withou
 
 ``solver="mixed_precision"`` (default) factorises in single precision and refines in double (Wilkinson's
 iterative refinement, what LAPACK's dsgesv does): x <- x + LU32^-1 (b - A x), the residual in float64 with the
-float64 matrix. Each step shrinks the error by about cond(A) * 6e-8 (measured 2e-3 per step on 375x1242 KITTI-like
-frames), so 3 steps reach 1e-9 m; it stops when the last correction is <= ``tol`` times max(depth) everywhere
-(default 1e-8: 1e-6 m at 100 m; the error left is about the contraction times that). If a correction is not
-below half the previous one, or ``maxiter`` steps do not reach ``tol``, or the float32 factorisation fails, it
-warns and falls back to the float64 solve. ``solver="nested_dissection"`` is that float64 nested-dissection LU
-(the previous default); ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial
-pivoting), the reference. All three agree to rounding; benchmarks/bench_inpaint.py times them.
+float64 matrix. Each step shrinks the error by about cond(A) * 6e-8 (measured 1e-3 to 4e-3 per step on 375x1242
+KITTI-like frames), so 3 steps reach 1e-9 m; it stops when the last correction is <= ``tol`` times max(depth)
+everywhere (default 1e-8: 1e-6 m at 100 m; the error left is about the contraction times that). If a correction
+is not below half the previous one, or ``maxiter`` steps do not reach ``tol``, or the float32 factorisation
+fails, it warns and falls back to the float64 solve. The float32 LU is MKL PARDISO's (``pip install mkl``; the
+``pardiso`` extra) when MKL loads, SciPy's SuperLU otherwise; ``"mixed_precision_pardiso"`` and
+``"mixed_precision_superlu"`` name one. PARDISO takes the same nested-dissection order (less fill than its own
+METIS here), keeps its symbolic analysis for the image size (the pattern depends on nothing else), and factorises
+the 10 GFLOP of a 375x1242 frame at ~12 GFLOP/s on one core, 2.3x faster than SuperLU (selfsup_geo/eval/
+pardiso.py). ``solver="nested_dissection"`` is the float64 nested-dissection SuperLU; ``solver="spsolve"`` is
+SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial pivoting), the reference. All agree to rounding;
+benchmarks/bench_inpaint.py times them.
 
 Why not an iterative solver (AMG, Krylov)? The matrix is not symmetric, and in general no diagonal scaling makes
 it so: w_cn is exp(-(g_n - g_c)^2 / csig_c) over the row's sum, csig_c differs from csig_n, and the products
@@ -43,19 +48,26 @@ one thread, docs/benchmarks.md): pyamg smoothed aggregation (nonsymmetric, evolu
 1e-10, the best pyamg set-up, 9.3-12.7 s (``benchmarks/bench_inpaint.py --amg``), as slow as ``spsolve`` (10.4 s);
 symmetric-strength SA + GMRES 9.3 s and ``pyamg.solve``'s black-box choice 57 s (set-up and solve); classical
 (Ruge-Stuben) AMG + BiCGStab 17-21 s; AIR stalls at a 2e-3 relative residual; SuperLU ILU + GMRES does not reach
-1e-2 m in 600 iterations. The float64 direct solve takes 2.7 s, the mixed-precision one 2.3 s (1.6 s of it the
-float32 factorisation).
+1e-2 m in 600 iterations; its drop-tolerance ILU in nested-dissection order costs more than the full float32
+LU (2.0 s at drop_tol 1e-5, then 18 refinement steps). The float64 SuperLU takes 2.6 s, the mixed-precision
+solve 2.2 s with SuperLU (1.6 s of it the float32 factorisation) and 1.1 s with PARDISO (0.7 s of it the
+factorisation, 0.14 s building the system, 0.2 s four triangular solves).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import warnings
+from collections import OrderedDict
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+from .pardiso import PardisoLU, pardiso_available, pardiso_unavailable_reason
 
 __all__ = [
     "GREY_WEIGHTS",
@@ -66,7 +78,8 @@ __all__ = [
 ]
 
 GREY_WEIGHTS = np.array([0.2989, 0.5870, 0.1140])  # MATLAB rgb2gray, which the toolbox uses
-INPAINT_SOLVERS = ("mixed_precision", "nested_dissection", "spsolve")
+INPAINT_SOLVERS = ("mixed_precision", "mixed_precision_pardiso", "mixed_precision_superlu", "nested_dissection",
+                   "spsolve")
 _OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
 _LOG_001 = math.log(0.01)
 _CSIG_FLOOR = 2e-6
@@ -83,11 +96,13 @@ def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "mixed
         rgb: (H, W, 3) float image in [0, 1] (numpy array or tensor).
         depth: (H, W) depth, 0 = missing; known values positive and finite.
         alpha: weight of the known values (the toolbox's 1: known pixels move a little towards their neighbours).
-        solver: ``"mixed_precision"`` (float32 LU + float64 refinement, fastest), ``"nested_dissection"``
-            (float64 LU) or ``"spsolve"`` (SciPy's default direct solve); see the module docstring.
-        tol: ``mixed_precision`` only: stop refining when the last correction is at most ``tol * max(depth)``
+        solver: ``"mixed_precision"`` (float32 LU + float64 refinement, fastest: the LU by MKL PARDISO when
+            ``mkl`` is installed, else by SuperLU), ``"mixed_precision_pardiso"`` / ``"mixed_precision_superlu"``
+            (the same with that LU; PARDISO missing is an error), ``"nested_dissection"`` (float64 LU) or
+            ``"spsolve"`` (SciPy's default direct solve); see the module docstring.
+        tol: ``mixed_precision*`` only: stop refining when the last correction is at most ``tol * max(depth)``
             at every pixel.
-        maxiter: ``mixed_precision`` only: refinement steps allowed; if ``tol`` is not reached, a
+        maxiter: ``mixed_precision*`` only: refinement steps allowed; if ``tol`` is not reached, a
             ``RuntimeWarning`` is issued and the float64 ``nested_dissection`` solve is returned instead.
 
     Returns:
@@ -104,6 +119,9 @@ def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "mixed
         raise ValueError(f"alpha must be a positive number, got {alpha!r}")
     if solver not in INPAINT_SOLVERS:
         raise ValueError(f"solver must be one of {', '.join(INPAINT_SOLVERS)}, got {solver!r}")
+    if solver == "mixed_precision_pardiso" and not pardiso_available():
+        raise RuntimeError(f"solver='mixed_precision_pardiso' needs MKL PARDISO: {pardiso_unavailable_reason()}; "
+                           "solver='mixed_precision' uses SciPy's SuperLU without it")
     if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or not 0 <= tol < math.inf:
         raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
     if isinstance(maxiter, bool) or not isinstance(maxiter, (int, np.integer)) or maxiter < 0:
@@ -112,8 +130,10 @@ def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "mixed
     scale = float(depth.max())
     A = colorization_system(rgb, known, alpha)
     b = (alpha * known * (depth / scale)).ravel()
-    if solver == "mixed_precision":
-        x = _solve_mixed_precision(A, b, depth.shape, float(tol), int(maxiter))
+    if solver.startswith("mixed_precision"):
+        backend = solver.removeprefix("mixed_precision_") if solver != "mixed_precision" else (
+            "pardiso" if pardiso_available() else "superlu")
+        x = _solve_mixed_precision(A, b, depth.shape, float(tol), int(maxiter), backend)
     elif solver == "nested_dissection":
         x = _solve_nested_dissection(A, b, depth.shape)
     else:
@@ -194,39 +214,75 @@ def _solve_nested_dissection(A: sp.csr_matrix, b: np.ndarray, shape: tuple[int, 
 
 
 def _solve_mixed_precision(A: sp.csr_matrix, b: np.ndarray, shape: tuple[int, int], tol: float,
-                           maxiter: int) -> np.ndarray:
+                           maxiter: int, backend: str) -> np.ndarray:
     """Solve A x = b with a float32 nested-dissection LU and float64 iterative refinement (b, x: max ~1).
 
-    Falls back to the float64 LU, with a RuntimeWarning, when the refinement does not reach ``tol``.
+    ``backend``: "pardiso" (MKL) or "superlu" (SciPy) factorises. Falls back to the float64 SuperLU, with a
+    RuntimeWarning, when the refinement does not reach ``tol``.
     """
     order = _nested_dissection_order(shape[0], shape[1], _ND_LEAF)
-    A_nd = A[order][:, order].tocsc()
-    b_nd = b[order]
     why = f"did not reach tol={tol:g} in maxiter={maxiter} steps"
     try:
-        lu = _splu_no_pivoting(A_nd.astype(np.float32))
+        with _float32_lu(A, shape, order, backend) as solve32:
+            x = solve32(b)
+            previous = math.inf
+            for step in range(1, maxiter + 1):
+                dx = solve32(b - A @ x)
+                x += dx
+                size = float(np.abs(dx).max())
+                if size <= tol:
+                    return x
+                if not size < 0.5 * previous:  # also NaN / inf
+                    why = f"correction {size:.1e} at step {step} after {previous:.1e}: not converging"
+                    break
+                previous = size
     except RuntimeError as err:  # a zero pivot in float32: possible only for a nearly singular system
-        lu, why = None, f"float32 factorisation failed ({err})"
-    if lu is not None:
-        x = lu.solve(b_nd.astype(np.float32)).astype(np.float64)
-        previous = math.inf
-        for step in range(1, maxiter + 1):
-            dx = lu.solve((b_nd - A_nd @ x).astype(np.float32)).astype(np.float64)
-            x += dx
-            size = float(np.abs(dx).max())
-            if size <= tol:
-                out = np.empty_like(b)
-                out[order] = x
-                return out
-            if not size < 0.5 * previous:  # also NaN / inf
-                why = f"correction {size:.1e} at step {step} after {previous:.1e}: not converging"
-                break
-            previous = size
+        why = f"float32 factorisation failed ({err})"
     warnings.warn(f"fill_depth_colorization: mixed-precision refinement {why}; "
                   "falling back to the float64 direct solve", RuntimeWarning, stacklevel=3)
-    out = np.empty_like(b)
-    out[order] = _splu_no_pivoting(A_nd).solve(b_nd)
-    return out
+    return _solve_nested_dissection(A, b, shape)
+
+
+@contextmanager
+def _float32_lu(A: sp.csr_matrix, shape: tuple[int, int], order: np.ndarray, backend: str):
+    """Yield ``solve32(r) -> float64 x`` with A's float32 LU in ``order``, natural-order vectors in and out."""
+    if backend == "pardiso":
+        lu = _pardiso_analysis(shape, order, A)
+        with lu.lock:
+            lu.factorize(A.data.astype(np.float32))
+            try:
+                yield lambda r: lu.solve(r.astype(np.float32)).astype(np.float64)
+            finally:
+                lu.release_factor()
+        return
+    lu = _splu_no_pivoting(A[order][:, order].tocsc().astype(np.float32))
+
+    def solve32(r: np.ndarray) -> np.ndarray:
+        x = np.empty_like(r)
+        x[order] = lu.solve(r[order].astype(np.float32))
+        return x
+
+    yield solve32
+
+
+_PARDISO_CACHE: OrderedDict[tuple, PardisoLU] = OrderedDict()
+_PARDISO_CACHE_SIZE = 2  # image sizes whose analysis is kept (~250 MB each at 375x1242)
+_PARDISO_CACHE_LOCK = threading.Lock()
+
+
+def _pardiso_analysis(shape: tuple[int, int], order: np.ndarray, A: sp.csr_matrix) -> PardisoLU:
+    """The PARDISO analysis of ``colorization_system``'s pattern for an image of ``shape``: the pattern is a
+    function of the size alone (the in-image 3x3 windows), so the analysis (0.4-0.5 s of a 375x1242 frame) is
+    kept for the last two sizes."""
+    key = tuple(shape)
+    with _PARDISO_CACHE_LOCK:
+        lu = _PARDISO_CACHE.pop(key, None)
+        if lu is None:
+            lu = PardisoLU(A.indptr, A.indices, order, np.float32)
+        _PARDISO_CACHE[key] = lu
+        while len(_PARDISO_CACHE) > _PARDISO_CACHE_SIZE:
+            _PARDISO_CACHE.popitem(last=False)
+        return lu
 
 
 def _splu_no_pivoting(A_csc: sp.csc_matrix):
