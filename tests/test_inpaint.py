@@ -215,3 +215,15 @@ def test_depth_edge_that_is_an_image_edge_stays_sharp():
 def test_bad_input_is_named(rgb, depth, kwargs, message):
     with pytest.raises(ValueError, match=message):
         fill_depth_colorization(rgb, depth, **kwargs)
+
+
+def test_every_system_owns_its_arrays_and_the_next_one_is_unchanged():
+    """The pattern is built once per size; a caller that edits its matrix in place (pyamg eliminates zeros)
+    must not reach the next one."""
+    rgb, depth = _kitti_like_frame(20, 30)
+    A = colorization_system(rgb, depth > 0)
+    reference = A.copy()
+    A.data[:] = 0.0
+    A.eliminate_zeros()  # rewrites indices and indptr in place
+    B = colorization_system(rgb, depth > 0)
+    assert (B != reference).nnz == 0 and np.array_equal(B.indices, reference.indices)

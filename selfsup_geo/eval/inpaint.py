@@ -51,7 +51,7 @@ symmetric-strength SA + GMRES 9.3 s and ``pyamg.solve``'s black-box choice 57 s 
 1e-2 m in 600 iterations; its drop-tolerance ILU in nested-dissection order costs more than the full float32
 LU (2.0 s at drop_tol 1e-5, then 18 refinement steps). The float64 SuperLU takes 2.6 s, the mixed-precision
 solve 2.2 s with SuperLU (1.6 s of it the float32 factorisation) and 1.1 s with PARDISO (0.7 s of it the
-factorisation, 0.14 s building the system, 0.2 s four triangular solves).
+factorisation, 0.09 s building the system, 0.2 s four triangular solves).
 """
 
 from __future__ import annotations
@@ -160,18 +160,35 @@ def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) 
     var = (np.where(valid, (neighbours - mean) ** 2, 0.0).sum(0) + (grey - mean) ** 2) / count
     diff2 = np.where(valid, (neighbours - grey) ** 2, np.inf)
     csig = np.maximum(np.maximum(0.6 * var, -diff2.min(0) / _LOG_001), _CSIG_FLOOR)
-    weights = np.where(valid, np.exp(-np.where(valid, diff2, 0.0) / csig), 0.0)
-    weights /= weights.sum(0)
+    weights = np.exp(-diff2 / csig)  # exp(-inf) = 0 for the neighbours outside the image
+    weights /= -weights.sum(0)  # the off-diagonal entries, -w_cn
 
     # CSR directly: each row holds its in-image window in raster order (centre in the middle), so the column
-    # indices of a row come out sorted and no COO sort is needed.
+    # indices of a row come out sorted; the pattern depends on the size alone and is built once per size.
     H9 = H * W
-    vals = np.concatenate([-weights[:4], (1.0 + alpha * known)[None], -weights[4:]]).reshape(9, H9).T
-    offsets = np.array([dy * W + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
-    cols = np.arange(H9)[:, None] + offsets
-    keep = np.concatenate([valid[:4], np.ones((1, H, W), bool), valid[4:]]).reshape(9, H9).T
-    indptr = np.concatenate([[0], np.cumsum(keep.sum(1))])
-    return sp.csr_matrix((vals[keep], cols[keep], indptr), shape=(H9, H9))
+    window = np.empty((H9, 9))
+    window[:, :4] = weights[:4].reshape(4, H9).T
+    window[:, 4] = (1.0 + alpha * known).ravel()
+    window[:, 5:] = weights[4:].reshape(4, H9).T
+    kept, indices, indptr = _window_pattern(H, W)
+    # The pattern's arrays copied: the caller owns the matrix (pyamg, for one, eliminates zeros in place).
+    return sp.csr_matrix((window.ravel().take(kept), indices.copy(), indptr.copy()), shape=(H9, H9))
+
+
+@lru_cache(maxsize=2)
+def _window_pattern(H: int, W: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR pattern of ``colorization_system`` at (H, W): which of the (H*W, 9) window entries are inside
+    the image (flat positions), their columns (int32, sorted per row) and the row pointers."""
+    inside = np.pad(np.ones((H, W), bool), 1)
+    keep = np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1)],
+                    axis=-1).reshape(H * W, 9)
+    offsets = np.array([dy * W + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)], np.int32)
+    indices = (np.arange(H * W, dtype=np.int32)[:, None] + offsets)[keep]
+    indptr = np.zeros(H * W + 1, np.int32)
+    np.cumsum(keep.sum(1), out=indptr[1:])
+    for array in (indices, indptr):
+        array.flags.writeable = False  # the cached copy; every matrix gets its own
+    return np.flatnonzero(keep), indices, indptr
 
 
 def nested_dissection_order(height: int, width: int, leaf: int = _ND_LEAF) -> np.ndarray:
