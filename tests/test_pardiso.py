@@ -128,3 +128,25 @@ def test_the_grid_order_gives_less_fill_than_none():
     natural = PardisoLU(A.indptr, A.indices, np.arange(A.shape[0]))
     dissected = PardisoLU(A.indptr, A.indices, nested_dissection_order(30, 60))
     assert dissected.factor_nonzeros < 0.8 * natural.factor_nonzeros
+
+
+def _fill_in_child(queue, rgb, depth):
+    queue.put(fill_depth_colorization(rgb, depth, solver="mixed_precision_pardiso"))
+
+
+@needs_pardiso
+def test_a_forked_worker_reuses_the_parents_analysis_and_gets_its_own_answer():
+    """DataLoader workers are forked: the child inherits the kept analysis (and MKL, sequential) of the parent."""
+    import multiprocessing
+
+    frames = _frames(2)
+    fill_depth_colorization(*frames[0], solver="mixed_precision_pardiso")  # the parent keeps this size's analysis
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    child = context.Process(target=_fill_in_child, args=(queue, *frames[1]))
+    child.start()
+    filled = queue.get(timeout=60)
+    child.join(timeout=60)
+    assert child.exitcode == 0
+    exact = fill_depth_colorization(*frames[1], solver="nested_dissection")
+    np.testing.assert_allclose(filled, exact, rtol=1e-7, atol=1e-7)
