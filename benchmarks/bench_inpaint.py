@@ -46,7 +46,10 @@ def timed(fn, *args, **kwargs):
 def amg_fill(rgb, depth, rtol: float = 1e-10):
     """The same system solved by pyamg: smoothed aggregation for nonsymmetric matrices, evolution strength of
     connection, as GMRES preconditioner (the fastest pyamg set-up measured on these frames)."""
-    import pyamg
+    try:
+        import pyamg
+    except ImportError as err:
+        raise SystemExit(f"--amg needs pyamg ({err}): pip install -e '.[bench]'") from err
 
     rgb, depth = np.asarray(rgb, np.float64), np.asarray(depth, np.float64)
     known, scale = depth > 0, float(depth.max())
