@@ -46,7 +46,7 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     """(library, "") or (None, why not)."""
     explicit = os.environ.get("SELFSUP_GEO_MKL_RT")
     # Where ``pip install mkl`` puts it (the environment's lib/, or the user base's with --user), then the loader.
-    prefixes = [sys.prefix, site.USER_BASE or ""]
+    prefixes = [prefix for prefix in (sys.prefix, site.USER_BASE) if prefix]
     candidates = [explicit] if explicit else (
         [path for prefix in prefixes for path in sorted(glob.glob(os.path.join(prefix, "lib", "libmkl_rt.so*")))]
         + [ctypes.util.find_library("mkl_rt")])
