@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse.linalg as spla
 
 from selfsup_geo.data import SyntheticWorld, kitti_intrinsics
-from selfsup_geo.eval import fill_depth_colorization, inpaint
+from selfsup_geo.eval import fill_depth_colorization, grid_solve, inpaint
 from selfsup_geo.eval.inpaint import GREY_WEIGHTS, colorization_system, nested_dissection_order
 from selfsup_geo.eval.pardiso import pardiso_available, pardiso_unavailable_reason
 
@@ -105,13 +105,13 @@ def test_mixed_precision_default_matches_spsolve_to_1e_4_m_without_falling_back(
 def test_the_default_solver_takes_pardiso_when_mkl_is_there_and_superlu_otherwise(monkeypatch):
     rgb, depth = _kitti_like_frame(30, 90)
     used = []
-    real = inpaint._float32_lu
+    real = grid_solve._float32_lu
 
     def spy(A, shape, order, backend):
         used.append(backend)
         return real(A, shape, order, backend)
 
-    monkeypatch.setattr(inpaint, "_float32_lu", spy)
+    monkeypatch.setattr(grid_solve, "_float32_lu", spy)
     fill_depth_colorization(rgb, depth)
     assert used == ["pardiso" if pardiso_available() else "superlu"]
     monkeypatch.setattr(inpaint, "pardiso_available", lambda: False)
