@@ -8,9 +8,11 @@ the frame size, so its first frame costs ~0.4 s more than the rest (printed per 
 Frames: KITTI stereo 2015-style images at the full 375x1242, rendered by the KITTI fixture writer (synthetic
 streets, real 2011_09_26 calibration) with a simulated HDL-64E sweep: disparity where the LiDAR hit, 0 elsewhere,
 so the sparsity is KITTI's (LiDAR on the lower ~2/3 of the image). Per frame and solver: wall and CPU seconds,
-CPU time relative to spsolve, max |difference| to spsolve's depth over all pixels. Run (one core):
+CPU time relative to spsolve, max |difference| to spsolve's depth over all pixels. ``--repeats N`` runs every
+solver N times per frame, interleaved, and keeps each one's least CPU time (on a shared VM one run of a frame
+varies by up to 2x). Run (one core):
 
-    python benchmarks/bench_inpaint.py --frames 5 --amg --csv docs/inpaint.csv --png docs/images/inpaint.png
+    python benchmarks/bench_inpaint.py --frames 5 --repeats 3 --csv docs/inpaint.csv --png docs/images/inpaint.png
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=5, help="frames to time (medians reported)")
     parser.add_argument("--azimuth-step", type=float, default=0.12, help="LiDAR azimuth step in degrees")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="times each solver runs per frame, interleaved; the least CPU time is kept")
     parser.add_argument("--no-baseline", action="store_true", help="skip the (slow) plain spsolve")
     parser.add_argument("--amg", action="store_true", help="also time the pyamg candidate (slow)")
     parser.add_argument("--csv", help="write one row per frame and solver here")
@@ -95,8 +99,13 @@ def main() -> None:
             print(f"frame {image.index}: {depth.shape[0]}x{depth.shape[1]}, known {np.mean(depth > 0):.1%} "
                   f"(lower 2/3: {np.mean(lower > 0):.1%}), max depth {depth.max():.1f} m", flush=True)
             reference = None
-            for name, fn in solvers.items():
-                out, wall, cpu, caught = timed(fn, rgb, depth)
+            best: dict[str, tuple] = {}
+            for _ in range(args.repeats):  # the solvers interleaved, so a slow spell of the machine hits all
+                for name, fn in solvers.items():
+                    out, wall, cpu, caught = timed(fn, rgb, depth)
+                    if name not in best or cpu < best[name][1]:
+                        best[name] = (out, wall, cpu, caught)
+            for name, (out, wall, cpu, caught) in best.items():
                 if name == "spsolve":
                     reference, base_cpu = out, cpu
                 diff = np.abs(out - reference).max() if reference is not None else float("nan")
@@ -106,7 +115,8 @@ def main() -> None:
                 if reference is not None and name != "spsolve":
                     line += f" | {base_cpu / cpu:5.1f}x less cpu than spsolve | max |diff| {diff:.1e} m"
                 print(line + "".join(f" | WARNING {m}" for m in caught), flush=True)
-    print(f"medians over {args.frames} frames (one thread):")
+    print(f"medians over {args.frames} frames (one thread"
+          + (f"; per frame the least CPU of {args.repeats} interleaved runs):" if args.repeats > 1 else "):"))
     for name, times in rows.items():
         line = (f"  {name:24s} {statistics.median(t[0] for t in times):6.2f} s wall "
                 f"{statistics.median(t[1] for t in times):6.2f} s cpu")

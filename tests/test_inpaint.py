@@ -97,8 +97,8 @@ def test_mixed_precision_default_matches_spsolve_to_1e_4_m_without_falling_back(
         mixed = fill_depth_colorization(rgb, depth, solver=solver)
     plain = fill_depth_colorization(rgb, depth, solver="spsolve")
     assert np.abs(mixed - plain).max() <= 1e-4
-    # The default tol: the last correction <= 1e-8 of max depth (~1e-6 m here); the error left is a fraction of
-    # that, far less than the 1e-4 m asked for.
+    # The default tol: the error left, estimated from the contraction, <= 1e-8 of max depth (~1e-6 m here), far
+    # less than the 1e-4 m asked for; an estimate that trusted a slow contraction would fail this.
     assert np.abs(mixed - plain).max() <= inpaint.REFINE_TOL * depth.max()
 
 

@@ -37,6 +37,30 @@ def test_float64_lu_solves_exactly_in_any_fill_order():
 
 
 @needs_pardiso
+@pytest.mark.parametrize("dtype, rtol", [(np.float64, 1e-11), (np.float32, 1e-4)])
+def test_the_structurally_symmetric_type_gives_the_same_solve(dtype, rtol):
+    A, b = _nonsymmetric_system(seed=4)
+    assert abs(A - A.T).max() > 0.1  # the numbers are not symmetric, only the pattern
+    order = np.random.default_rng(5).permutation(A.shape[0])
+    lu = PardisoLU(A.indptr, A.indices, order, dtype, structurally_symmetric=True)
+    assert lu.mtype == 1
+    lu.factorize(A.data)
+    assert lu.perturbed_pivots == 0
+    np.testing.assert_allclose(lu.solve(b), spla.spsolve(A.tocsc(), b), rtol=rtol, atol=rtol)
+
+
+@needs_pardiso
+def test_a_pattern_that_is_not_symmetric_is_refused_as_structurally_symmetric():
+    A, _ = _nonsymmetric_system(60, seed=6)
+    B = (A + sp.csr_matrix(([1.0], ([0], [59])), shape=A.shape)).tocsr()  # (0, 59) without (59, 0)
+    B.sort_indices()
+    assert A[59, 0] == 0
+    with pytest.raises(ValueError, match=r"holds \(i, j\) without \(j, i\)"):
+        PardisoLU(B.indptr, B.indices, np.arange(60), structurally_symmetric=True)
+    assert PardisoLU(B.indptr, B.indices, np.arange(60)).mtype == 11
+
+
+@needs_pardiso
 def test_the_analysis_is_reused_for_new_values_of_the_same_pattern():
     A, b = _nonsymmetric_system(seed=1)
     lu = PardisoLU(A.indptr, A.indices, np.arange(A.shape[0]), np.float32)
@@ -86,6 +110,24 @@ def test_consecutive_frames_of_one_size_each_get_their_own_answer():
         filled = fill_depth_colorization(rgb, depth, solver="mixed_precision_pardiso")
         exact = spla.spsolve(colorization_system(rgb, depth > 0).tocsc(), ((depth > 0) * depth).ravel())
         np.testing.assert_allclose(filled.ravel(), exact, rtol=1e-7, atol=1e-7)
+
+
+@needs_pardiso
+def test_the_kept_analysis_and_factors_are_freed_on_request_and_rebuilt_after():
+    from selfsup_geo.eval import grid_solve
+    from selfsup_geo.eval.inpaint import release_solver_memory
+
+    (rgb, depth), (rgb2, depth2) = _frames(2)
+    release_solver_memory()  # whatever earlier tests left
+    first = fill_depth_colorization(rgb, depth, solver="mixed_precision_pardiso")
+    assert grid_solve._pardiso_analysis.cache_info().currsize == 1
+    release_solver_memory()
+    assert grid_solve._pardiso_analysis.cache_info().currsize == 0
+    again = fill_depth_colorization(rgb, depth, solver="mixed_precision_pardiso")  # a fresh analysis
+    np.testing.assert_array_equal(again, first)
+    other = fill_depth_colorization(rgb2, depth2, solver="mixed_precision_pardiso")  # into the kept factors
+    exact = spla.spsolve(colorization_system(rgb2, depth2 > 0).tocsc(), ((depth2 > 0) * depth2).ravel())
+    np.testing.assert_allclose(other.ravel(), exact, rtol=1e-7, atol=1e-7)
 
 
 @needs_pardiso

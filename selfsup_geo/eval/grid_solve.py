@@ -9,7 +9,6 @@ refines in float64; ``solve_nested_dissection`` is the float64 SuperLU solve it 
 
 from __future__ import annotations
 
-import math
 import warnings
 from contextlib import contextmanager
 from functools import lru_cache
@@ -20,11 +19,11 @@ import scipy.sparse.linalg as spla
 
 from .pardiso import PardisoLU
 
-__all__ = ["REFINE_MAXITER", "REFINE_TOL", "nested_dissection_order", "nine_point_pattern", "solve_mixed_precision",
-           "solve_nested_dissection"]
+__all__ = ["REFINE_MAXITER", "REFINE_TOL", "nested_dissection_order", "nine_point_pattern", "release_solver_memory",
+           "solve_mixed_precision", "solve_nested_dissection"]
 
 _ND_LEAF = 8  # regions of at most this many pixels are not cut further (measured: 4-32 cost the same)
-REFINE_TOL = 1e-8  # mixed precision: last correction <= this * max(x) (1e-6 m at 100 m)
+REFINE_TOL = 1e-7  # mixed precision: estimated error left <= this * max(x) (1e-5 m at 100 m)
 REFINE_MAXITER = 10  # mixed precision: refinement steps before falling back (3 are used on KITTI frames)
 
 
@@ -96,16 +95,20 @@ def solve_mixed_precision(A: sp.csr_matrix, b: np.ndarray, shape: tuple[int, int
     try:
         with _float32_lu(A, shape, order, backend) as solve32:
             x = solve32(b)
-            previous = math.inf
+            previous = float(np.abs(x).max())  # the first solve is the first correction, from x = 0
             for step in range(1, maxiter + 1):
                 dx = solve32(b - A @ x)
                 x += dx
                 size = float(np.abs(dx).max())
-                if size <= tol:
-                    return x
                 if not size < 0.5 * previous:  # also NaN / inf
                     why = f"correction {size:.1e} at step {step} after {previous:.1e}: not converging"
                     break
+                # The refinement contracts the error by a factor theta per step, so the error left after this
+                # correction is about size * theta / (1 - theta). theta grows by up to ~1.5x from step to step
+                # (measured on KITTI frames), so it is taken as twice the last one, size / previous.
+                contraction = min(2.0 * size / previous, 0.99)
+                if size * contraction / (1.0 - contraction) <= tol:
+                    return x
                 previous = size
     except RuntimeError as err:  # a zero pivot in float32: possible only for a nearly singular system
         why = f"float32 factorisation failed ({err})"
@@ -119,12 +122,9 @@ def _float32_lu(A: sp.csr_matrix, shape: tuple[int, int], order: np.ndarray, bac
     """Yield ``solve32(r) -> float64 x`` with A's float32 LU in ``order``, natural-order vectors in and out."""
     if backend == "pardiso":
         lu = _pardiso_analysis(*shape)
-        with lu.lock:
+        with lu.lock:  # the factors stay (their memory is reused by the next frame's factorize)
             lu.factorize(A.data.astype(np.float32))
-            try:
-                yield lambda r: lu.solve(r.astype(np.float32)).astype(np.float64)
-            finally:
-                lu.release_factor()
+            yield lambda r: lu.solve(r.astype(np.float32)).astype(np.float64)
         return
     lu = _splu_no_pivoting(A[order][:, order].tocsc().astype(np.float32))
 
@@ -136,12 +136,22 @@ def _float32_lu(A: sp.csr_matrix, shape: tuple[int, int], order: np.ndarray, bac
     yield solve32
 
 
-@lru_cache(maxsize=2)  # image sizes whose analysis is kept (~250 MB each at 375x1242)
+@lru_cache(maxsize=2)  # image sizes kept (at 375x1242 ~250 MB of analysis and ~180 MB of float32 factors each)
 def _pardiso_analysis(height: int, width: int) -> PardisoLU:
     """PARDISO's analysis of the 9-point pattern of a (height, width) grid in nested-dissection order: the
-    pattern depends on the size alone, so the analysis (0.4-0.5 s of a 375x1242 frame) serves every frame of it."""
+    pattern depends on the size alone, so the analysis (0.4-0.5 s of a 375x1242 frame) serves every frame of it.
+    The last frame's factors are kept too: a new factorisation then writes into their memory, where freeing it
+    and allocating it again costs ~44,000 page faults, 0.12-0.17 s of system time per 375x1242 frame (13% of
+    the frame). ``release_solver_memory`` frees both."""
     _, indices, indptr = nine_point_pattern(height, width)
-    return PardisoLU(indptr, indices, _nested_dissection_order(height, width, _ND_LEAF), np.float32)
+    return PardisoLU(indptr, indices, _nested_dissection_order(height, width, _ND_LEAF), np.float32,
+                     structurally_symmetric=True)
+
+
+def release_solver_memory() -> None:
+    """Free what the PARDISO solves keep between frames: the analyses and last factors of the image sizes seen
+    (a PardisoLU no longer referenced frees all of its memory, phase -1; one in use by a thread goes after)."""
+    _pardiso_analysis.cache_clear()
 
 
 def _splu_no_pivoting(A_csc: sp.csc_matrix):

@@ -26,15 +26,19 @@ fill-reducing order for grid graphs, and the LU is taken in that order without p
 ``solver="mixed_precision"`` (default) factorises in single precision and refines in double (Wilkinson's
 iterative refinement, what LAPACK's dsgesv does): x <- x + LU32^-1 (b - A x), the residual in float64 with the
 float64 matrix. Each step shrinks the error by about cond(A) * 6e-8 (measured 1e-3 to 4e-3 per step on 375x1242
-KITTI-like frames), so 3 steps reach 1e-9 m; it stops when the last correction is <= ``tol`` times max(depth)
-everywhere (default 1e-8: 1e-6 m at 100 m; the error left is about the contraction times that). If a correction
+KITTI-like frames), so 3 steps reach 1e-9 m. It stops when the error left, estimated from the last correction
+c_k and the contraction theta = 2 c_k / c_(k-1) as c_k theta / (1 - theta) (maximum norms; the factor 2 because
+the contraction grows by up to 1.5x from step to step), is <= ``tol`` times max(depth). The default 1e-7 is 1e-5 m
+at 100 m, a tenth of the 1e-4 m the evaluation allows and ~1/2500 of the quantisation of KITTI's ground truth
+(1/256 px of disparity: 2.5 cm at 50 m); it ends most frames after the second correction. If a correction
 is not below half the previous one, or ``maxiter`` steps do not reach ``tol``, or the float32 factorisation
 fails, it warns and falls back to the float64 solve. The float32 LU is MKL PARDISO's (``pip install mkl``; the
 ``pardiso`` extra) when MKL loads, SciPy's SuperLU otherwise; ``"mixed_precision_pardiso"`` and
 ``"mixed_precision_superlu"`` name one. PARDISO takes the same nested-dissection order (less fill than its own
-METIS here), keeps its symbolic analysis for the image size (the pattern depends on nothing else), and factorises
-the 10 GFLOP of a 375x1242 frame at ~12 GFLOP/s on one core, 2.3x faster than SuperLU (selfsup_geo/eval/
-pardiso.py). ``solver="nested_dissection"`` is the float64 nested-dissection SuperLU; ``solver="spsolve"`` is
+METIS here), keeps its symbolic analysis and the last factors' memory for the last two image sizes (the pattern
+depends on nothing else; ~430 MB a size at 375x1242, freed by ``release_solver_memory()``), and factorises
+the 10 GFLOP of a 375x1242 frame at ~14 GFLOP/s on one core, 2.3x faster than SuperLU, as a structurally
+symmetric matrix (diagonal pivots; selfsup_geo/eval/pardiso.py). ``solver="nested_dissection"`` is the float64 nested-dissection SuperLU; ``solver="spsolve"`` is
 SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial pivoting), the reference. All agree to rounding;
 benchmarks/bench_inpaint.py times them.
 
@@ -50,13 +54,14 @@ symmetric-strength SA + GMRES 9.3 s and ``pyamg.solve``'s black-box choice 57 s 
 (Ruge-Stuben) AMG + BiCGStab 17-21 s; AIR stalls at a 2e-3 relative residual; SuperLU ILU + GMRES does not reach
 1e-2 m in 600 iterations; its drop-tolerance ILU in nested-dissection order costs more than the full float32
 LU (2.0 s at drop_tol 1e-5, then 18 refinement steps). The float64 SuperLU takes 2.6 s, the mixed-precision
-solve 2.2 s with SuperLU (1.6 s of it the float32 factorisation) and 1.1 s with PARDISO (0.7 s of it the
-factorisation, 0.09 s building the system, 0.2 s four triangular solves).
+solve 2.2 s with SuperLU (1.6 s of it the float32 factorisation) and 0.9 s with PARDISO (0.65-0.75 s of it
+the factorisation, 0.08 s building the system, 0.13 s three triangular solves).
 """
 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -67,6 +72,7 @@ from .grid_solve import (
     REFINE_TOL,
     nested_dissection_order,
     nine_point_pattern,
+    release_solver_memory,
     solve_mixed_precision,
     solve_nested_dissection,
 )
@@ -78,6 +84,7 @@ __all__ = [
     "colorization_system",
     "fill_depth_colorization",
     "nested_dissection_order",
+    "release_solver_memory",
 ]
 
 GREY_WEIGHTS = np.array([0.2989, 0.5870, 0.1140])  # MATLAB rgb2gray, which the toolbox uses
@@ -100,8 +107,8 @@ def fill_depth_colorization(rgb, depth, alpha: float = 1.0, solver: str = "mixed
             ``mkl`` is installed, else by SuperLU), ``"mixed_precision_pardiso"`` / ``"mixed_precision_superlu"``
             (the same with that LU; PARDISO missing is an error), ``"nested_dissection"`` (float64 LU) or
             ``"spsolve"`` (SciPy's default direct solve); see the module docstring.
-        tol: ``mixed_precision*`` only: stop refining when the last correction is at most ``tol * max(depth)``
-            at every pixel.
+        tol: ``mixed_precision*`` only: stop refining when the error left, estimated from the last two
+            corrections, is at most ``tol * max(depth)`` at every pixel.
         maxiter: ``mixed_precision*`` only: refinement steps allowed; if ``tol`` is not reached, a
             ``RuntimeWarning`` is issued and the float64 ``nested_dissection`` solve is returned instead.
 
@@ -150,19 +157,41 @@ def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) 
     """
     H, W = known.shape
     grey = rgb.astype(np.float64) @ GREY_WEIGHTS
-    padded = np.pad(grey, 1)
-    inside = np.pad(np.ones((H, W), bool), 1)
-    neighbours = np.stack([padded[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in _OFFSETS])  # (8,H,W)
-    valid = np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in _OFFSETS])
+    padded = np.pad(grey, 1)  # zeros outside: an out-of-image neighbour adds nothing to a window's sum
+    outside, count = _window_outside(H, W)
+    # One (H, W) map at a time, in place: the same sums in the same order as over an (8, H, W) stack, bit for
+    # bit, at a third less time (each map fits in cache, no temporaries of the stack's size).
+    neighbours = np.empty((8, H, W))
+    for k, (dy, dx) in enumerate(_OFFSETS):
+        neighbours[k] = padded[1 + dy:1 + dy + H, 1 + dx:1 + dx + W]
 
     # Window statistics over the in-image neighbours plus the centre.
-    count = valid.sum(0) + 1
-    mean = (np.where(valid, neighbours, 0.0).sum(0) + grey) / count
-    var = (np.where(valid, (neighbours - mean) ** 2, 0.0).sum(0) + (grey - mean) ** 2) / count
-    diff2 = np.where(valid, (neighbours - grey) ** 2, np.inf)
+    mean = _sum_maps(neighbours)
+    mean += grey
+    mean /= count
+    var, term = np.zeros((H, W)), np.empty((H, W))
+    for k in range(8):
+        np.subtract(neighbours[k], mean, out=term)
+        term *= term
+        np.copyto(term, 0.0, where=outside[k])
+        var += term
+    np.subtract(grey, mean, out=term)
+    term *= term
+    var += term
+    var /= count
+    diff2 = neighbours  # from here on, (g_n - g_c)^2 in place of the neighbours
+    diff2 -= grey
+    diff2 *= diff2
+    np.copyto(diff2, np.inf, where=outside)
     csig = np.maximum(np.maximum(0.6 * var, -diff2.min(0) / _LOG_001), _CSIG_FLOOR)
-    weights = np.exp(-diff2 / csig)  # exp(-inf) = 0 for the neighbours outside the image
-    weights /= -weights.sum(0)  # the off-diagonal entries, -w_cn
+    diff2 /= csig
+    np.negative(diff2, out=diff2)
+    # exp(-inf) = 0 for the neighbours outside the image. (PyTorch's exp is 2.6x faster here, but a process
+    # forked after PyTorch ran OpenMP threads hangs in it: DataLoader workers, multiprocessing pools.)
+    weights = np.exp(diff2, out=diff2)
+    total = _sum_maps(weights)
+    np.negative(total, out=total)
+    weights /= total  # the off-diagonal entries, -w_cn
 
     # CSR directly: each row holds its in-image window in raster order (centre in the middle), so the column
     # indices of a row come out sorted; the pattern depends on the size alone and is built once per size.
@@ -174,6 +203,26 @@ def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) 
     kept, indices, indptr = nine_point_pattern(H, W)
     # The pattern's arrays copied: the caller owns the matrix (pyamg, for one, eliminates zeros in place).
     return sp.csr_matrix((window.ravel().take(kept), indices.copy(), indptr.copy()), shape=(H9, H9))
+
+
+@lru_cache(maxsize=2)
+def _window_outside(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """(8, H, W) bool, where each neighbour offset falls outside the image, and (H, W) float, the in-image
+    pixels of each 3x3 window (centre included). Read-only, shared."""
+    inside = np.pad(np.ones((H, W), bool), 1)
+    outside = ~np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in _OFFSETS])
+    count = (9 - outside.sum(0)).astype(np.float64)
+    for array in (outside, count):
+        array.flags.writeable = False
+    return outside, count
+
+
+def _sum_maps(maps: np.ndarray) -> np.ndarray:
+    """maps[0] + maps[1] + ... in that order (what ``maps.sum(0)`` does over a leading axis), a new array."""
+    total = maps[0].copy()
+    for m in maps[1:]:
+        total += m
+    return total
 
 
 def _check_inputs(rgb, depth) -> tuple[np.ndarray, np.ndarray]:

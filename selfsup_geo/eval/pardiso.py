@@ -32,6 +32,7 @@ import numpy as np
 __all__ = ["PardisoLU", "pardiso_available", "pardiso_unavailable_reason"]
 
 _MTYPE_REAL_NONSYMMETRIC = 11
+_MTYPE_REAL_STRUCTURALLY_SYMMETRIC = 1
 _MKL_THREADING_SEQUENTIAL = 1
 _ERRORS = {
     -1: "input inconsistent", -2: "not enough memory", -3: "reordering problem",
@@ -85,17 +86,22 @@ class PardisoLU:
     """The LU factorisation of square sparse matrices of one sparsity pattern, in a fill-reducing order given.
 
     The symbolic analysis runs once, in the constructor; ``factorize`` then takes each new matrix of that
-    pattern (its CSR ``data`` array), ``solve`` solves with the last one. ``release_factor`` frees the numbers
-    of the factors and keeps the analysis (a 375x1242 9-point grid: analysis ~250 MB, float32 factors ~210 MB).
+    pattern (its CSR ``data`` array) into the memory of the last factors, ``solve`` solves with the last one.
+    ``release_factor`` frees the numbers of the factors and keeps the analysis (a 375x1242 9-point grid: analysis ~250 MB, float32 factors ~210 MB).
     Not thread-safe by itself: hold ``lock`` around a factorise-solve sequence shared between threads.
 
     Args:
         indptr, indices: the CSR pattern (sorted column indices in each row), shape (n + 1,) and (nnz,).
         order: (n,) permutation, ``order[k]`` = the row/column eliminated k-th.
         dtype: ``np.float32`` (single-precision factors) or ``np.float64``.
+        structurally_symmetric: the pattern holds (j, i) wherever it holds (i, i) (checked): PARDISO's matrix
+            type 1 instead of 11, pivots on the diagonal only (perturbed if tiny) and a kernel that skips the
+            nonsymmetric type's pivot search: the same factors' nonzeros, a 375x1242 9-point grid factorised
+            in float32 about 1.5x faster (docs/benchmarks.md). Right for diagonally dominant matrices.
     """
 
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, order: np.ndarray, dtype=np.float32):
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, order: np.ndarray, dtype=np.float32,
+                 structurally_symmetric: bool = False):
         lib, why = _load()
         if lib is None:
             raise RuntimeError(f"PARDISO is not available: {why}")
@@ -105,6 +111,9 @@ class PardisoLU:
         self.n = len(indptr) - 1
         if order.shape != (self.n,):
             raise ValueError(f"order must have shape ({self.n},) like the matrix, got {order.shape}")
+        if structurally_symmetric and not _pattern_is_symmetric(indptr, indices):
+            raise ValueError("structurally_symmetric=True, but the pattern holds (i, j) without (j, i)")
+        self.mtype = _MTYPE_REAL_STRUCTURALLY_SYMMETRIC if structurally_symmetric else _MTYPE_REAL_NONSYMMETRIC
         self.lock = threading.Lock()
         self._lib = lib
         self._ia = np.ascontiguousarray(indptr, np.int32)
@@ -126,8 +135,8 @@ class PardisoLU:
             self._iparm[index] = value
         self._values: np.ndarray | None = None
         self._call(11, np.zeros(len(self._ja), self.dtype), np.zeros(self.n, self.dtype))
-        self._finalizer = weakref.finalize(self, _release_all, lib, self._pt, self.n, self._ia, self._ja,
-                                           self._perm, self._iparm)
+        self._finalizer = weakref.finalize(self, _release_all, lib, self._pt, self.mtype, self.n, self._ia,
+                                           self._ja, self._perm, self._iparm)
 
     @property
     def factor_nonzeros(self) -> int:
@@ -161,26 +170,35 @@ class PardisoLU:
 
     def _call(self, phase: int, values: np.ndarray, b: np.ndarray) -> np.ndarray:
         x = np.zeros_like(b)
-        error = _pardiso(self._lib, self._pt, phase, self.n, values, self._ia, self._ja, self._perm,
+        error = _pardiso(self._lib, self._pt, self.mtype, phase, self.n, values, self._ia, self._ja, self._perm,
                          self._iparm, b, x)
         if error:
             raise RuntimeError(f"PARDISO phase {phase} failed with error {error} ({_ERRORS.get(error, 'unknown')})")
         return x
 
 
-def _pardiso(lib, pt, phase, n, values, ia, ja, perm, iparm, b, x) -> int:
+def _pardiso(lib, pt, mtype, phase, n, values, ia, ja, perm, iparm, b, x) -> int:
     p_int = ctypes.POINTER(ctypes.c_int32)
     one, error = ctypes.c_int32(1), ctypes.c_int32(0)
-    lib.pardiso(pt.ctypes.data, ctypes.byref(one), ctypes.byref(one), ctypes.byref(ctypes.c_int32(
-        _MTYPE_REAL_NONSYMMETRIC)), ctypes.byref(ctypes.c_int32(phase)), ctypes.byref(ctypes.c_int32(n)),
+    lib.pardiso(pt.ctypes.data, ctypes.byref(one), ctypes.byref(one), ctypes.byref(ctypes.c_int32(mtype)),
+        ctypes.byref(ctypes.c_int32(phase)), ctypes.byref(ctypes.c_int32(n)),
         values.ctypes.data, ia.ctypes.data_as(p_int), ja.ctypes.data_as(p_int), perm.ctypes.data_as(p_int),
         ctypes.byref(one), iparm.ctypes.data_as(p_int), ctypes.byref(ctypes.c_int32(0)), b.ctypes.data,
         x.ctypes.data, ctypes.byref(error))
     return error.value
 
 
-def _release_all(lib, pt, n, ia, ja, perm, iparm) -> None:
+def _release_all(lib, pt, mtype, n, ia, ja, perm, iparm) -> None:
     """Phase -1: free everything PARDISO holds for this handle (run when the PardisoLU is collected)."""
     dtype = np.float32 if iparm[27] else np.float64
-    _pardiso(lib, pt, -1, n, np.zeros(max(len(ja), 1), dtype), ia, ja, perm, iparm, np.zeros(n, dtype),
+    _pardiso(lib, pt, mtype, -1, n, np.zeros(max(len(ja), 1), dtype), ia, ja, perm, iparm, np.zeros(n, dtype),
              np.zeros(n, dtype))
+
+
+def _pattern_is_symmetric(indptr: np.ndarray, indices: np.ndarray) -> bool:
+    """Whether the CSR pattern (sorted rows) equals its transpose's."""
+    n = len(indptr) - 1
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    forward = rows * n + indices
+    backward = np.sort(np.asarray(indices, np.int64) * n + rows)
+    return bool(np.array_equal(forward, backward))
