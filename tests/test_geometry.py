@@ -17,6 +17,7 @@ from selfsup_geo.geometry import (
     resize_intrinsics,
     rotate_normals,
     stereo_transform,
+    transform_points_map,
 )
 
 H, W = 48, 160
@@ -34,6 +35,20 @@ def test_backproject_project_round_trip():
     assert torch.allclose(pixels[..., 0], u.expand(2, H, W), atol=1e-9)
     assert torch.allclose(pixels[..., 1], v.expand(2, H, W), atol=1e-9)
     assert torch.allclose(z, depth)
+
+
+def test_backprojected_points_are_nchw_contiguous_inside_and_outside_shared_geometry():
+    # A channels-last points map (rays kept as kornia's permuted view) puts every transform's batched product and
+    # the per-component maths on strided slow paths: the loss took 1.16x the time.
+    from selfsup_geo.geometry.memo import shared_geometry
+
+    K = kitti_like_K(H, W, batch=2)
+    depth = torch.rand(2, 1, H, W, dtype=K.dtype) * 30 + 1
+    assert backproject(depth, K).is_contiguous()
+    with shared_geometry():
+        backproject(depth, K)
+        assert backproject(depth * 2, K).is_contiguous()  # the rays kept in the scope, a second depth map
+    assert transform_points_map(pose_vec_to_mat(torch.rand(2, 6, dtype=K.dtype)), backproject(depth, K)).is_contiguous()
 
 
 @pytest.mark.parametrize("k_batch", [1, 2])

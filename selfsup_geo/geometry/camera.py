@@ -27,7 +27,10 @@ def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """
     check_matrix("K", K, 3)
     ones = K.new_ones(K.shape[0], height, width)
-    return depth_to_3d_v2(ones, K).permute(0, 3, 1, 2)
+    # NCHW-contiguous: kornia returns (B, H, W, 3), and a permuted view would make every product with a
+    # (B, 1, H, W) map channels-last too (a one-channel map is both layouts; the result follows the rays), which
+    # puts the transforms' batched products and the per-component maths downstream on strided slow paths.
+    return depth_to_3d_v2(ones, K).permute(0, 3, 1, 2).contiguous()
 
 
 @memoized
