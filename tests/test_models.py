@@ -243,3 +243,19 @@ def test_posenet_mismatched_frames():
 def test_docstring_examples(module):
     result = doctest.testmod(module, extraglobs={"torch": torch})
     assert result.failed == 0
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_cat_channels_is_torch_cat_with_gradients_in_each_inputs_layout(channels_last):
+    from selfsup_geo.models.common import cat_channels
+
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    a = torch.randn(2, 3, 5, 7, dtype=torch.float64).contiguous(memory_format=fmt).requires_grad_()
+    b = torch.randn(2, 4, 5, 7, dtype=torch.float64).contiguous(memory_format=fmt).requires_grad_()
+    out = cat_channels([a, b])
+    assert torch.equal(out, torch.cat([a, b], 1))
+    assert torch.autograd.gradcheck(lambda x, y: cat_channels([x, y]), (a, b))
+    grad = torch.randn(2, 7, 5, 7, dtype=torch.float64).contiguous(memory_format=fmt)
+    out.backward(grad)
+    assert torch.equal(a.grad, grad[:, :3]) and torch.equal(b.grad, grad[:, 3:])
+    assert a.grad.is_contiguous(memory_format=fmt) and b.grad.is_contiguous(memory_format=fmt)

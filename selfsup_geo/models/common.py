@@ -30,6 +30,31 @@ def normalize_image(image: torch.Tensor) -> torch.Tensor:
     return (image - IMAGE_MEAN) / IMAGE_STD
 
 
+def cat_channels(tensors: list[torch.Tensor]) -> torch.Tensor:
+    """``torch.cat(tensors, dim=1)`` whose gradients come back in each input's own memory layout.
+
+    Autograd's ``cat`` hands each input a channel slice of the output's gradient; on NHWC-strided (channels_last)
+    maps such a slice is neither NCHW nor NHWC, and the bilinear upsampling's and the convolutions' backward
+    passes run slow paths on it (the decoder's upsampling backward 7x slower at 128x416). Here each slice is
+    made contiguous in the layout its input had.
+    """
+    return _CatChannels.apply(*tensors)
+
+
+class _CatChannels(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, *tensors: torch.Tensor) -> torch.Tensor:
+        ctx.widths = [t.shape[1] for t in tensors]
+        ctx.formats = [torch.channels_last if t.dim() == 4 and not t.is_contiguous()
+                       and t.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
+                       for t in tensors]
+        return torch.cat(tensors, dim=1)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        return tuple(g.contiguous(memory_format=f) for g, f in zip(grad.split(ctx.widths, dim=1), ctx.formats))
+
+
 def conv_bn_relu(in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1) -> nn.Sequential:
     """Conv (no bias, BN follows) + BatchNorm + ReLU, 'same' padding for odd kernels."""
     return nn.Sequential(

@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from selfsup_geo.models.common import conv_bn_relu, unknown_name_error
+from selfsup_geo.models.common import cat_channels, conv_bn_relu, unknown_name_error
 
 MAX_SCALE = 3  # predictions at strides 1, 2, 4, 8
 
@@ -138,7 +138,7 @@ class SkipConvDecoder(nn.Module):
             scale = 4 - k
             if scale > 0:
                 skip = features[scale - 1]
-                x = block(torch.cat([_up(x, skip.shape[-2:]), skip], dim=1))
+                x = block(cat_channels([_up(x, skip.shape[-2:]), skip]))
             else:
                 x = block(_up(x, output_size))
             if str(scale) in self.heads:
