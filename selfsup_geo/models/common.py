@@ -36,8 +36,12 @@ def cat_channels(tensors: list[torch.Tensor]) -> torch.Tensor:
     Autograd's ``cat`` hands each input a channel slice of the output's gradient; on NHWC-strided (channels_last)
     maps such a slice is neither NCHW nor NHWC, and the bilinear upsampling's and the convolutions' backward
     passes run slow paths on it (the decoder's upsampling backward 7x slower at 128x416). Here each slice is
-    made contiguous in the layout its input had.
+    made contiguous in the layout its input had. Without a gradient to take, and while a graph is traced or
+    exported (TorchScript and ONNX cannot hold a Python autograd function), it is ``torch.cat`` itself.
     """
+    if (not torch.is_grad_enabled() or not any(t.requires_grad for t in tensors) or torch.jit.is_tracing()
+            or torch.jit.is_scripting() or torch.onnx.is_in_onnx_export()):
+        return torch.cat(tensors, dim=1)
     return _CatChannels.apply(*tensors)
 
 
