@@ -20,7 +20,7 @@ import scipy.sparse.linalg as spla
 from .pardiso import PardisoLU
 
 __all__ = ["REFINE_MAXITER", "REFINE_TOL", "nested_dissection_order", "nine_point_pattern", "release_solver_memory",
-           "solve_mixed_precision", "solve_nested_dissection"]
+           "solve_mixed_precision", "solve_nested_dissection", "window_inside"]
 
 _ND_LEAF = 8  # regions of at most this many pixels are not cut further (measured: 4-32 cost the same)
 REFINE_TOL = 1e-7  # mixed precision: estimated error left <= this * max(x) (1e-5 m at 100 m)
@@ -28,13 +28,21 @@ REFINE_MAXITER = 10  # mixed precision: refinement steps before falling back (3 
 
 
 @lru_cache(maxsize=2)
+def window_inside(H: int, W: int) -> np.ndarray:
+    """(9, H, W) bool: whether each 3x3-window offset (dy, dx), raster order, lands inside an (H, W) grid.
+    Read-only, shared."""
+    inside = np.pad(np.ones((H, W), bool), 1)
+    mask = np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    mask.flags.writeable = False
+    return mask
+
+
+@lru_cache(maxsize=2)
 def nine_point_pattern(H: int, W: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The CSR pattern of a 9-point stencil on an (H, W) grid, rows and columns the row-major pixels, each row its
     in-image 3x3 window in raster order: which of the (H*W, 9) window entries are inside the grid (flat
     positions), their columns (int32, sorted per row) and the row pointers. Read-only, shared."""
-    inside = np.pad(np.ones((H, W), bool), 1)
-    keep = np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1)],
-                    axis=-1).reshape(H * W, 9)
+    keep = window_inside(H, W).reshape(9, H * W).T
     offsets = np.array([dy * W + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)], np.int32)
     indices = (np.arange(H * W, dtype=np.int32)[:, None] + offsets)[keep]
     indptr = np.zeros(H * W + 1, np.int32)

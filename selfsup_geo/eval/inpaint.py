@@ -38,8 +38,8 @@ fails, it warns and falls back to the float64 solve. The float32 LU is MKL PARDI
 METIS here), keeps its symbolic analysis and the last factors' memory for the last two image sizes (the pattern
 depends on nothing else; ~430 MB a size at 375x1242, freed by ``release_solver_memory()``), and factorises
 the 10 GFLOP of a 375x1242 frame at ~14 GFLOP/s on one core, 2.3x faster than SuperLU, as a structurally
-symmetric matrix (diagonal pivots; selfsup_geo/eval/pardiso.py). ``solver="nested_dissection"`` is the float64 nested-dissection SuperLU; ``solver="spsolve"`` is
-SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial pivoting), the reference. All agree to rounding;
+symmetric matrix (diagonal pivots; selfsup_geo/eval/pardiso.py). ``solver="nested_dissection"`` is the float64
+nested-dissection SuperLU; ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial pivoting), the reference. All agree to rounding;
 benchmarks/bench_inpaint.py times them.
 
 Why not an iterative solver (AMG, Krylov)? The matrix is not symmetric, and in general no diagonal scaling makes
@@ -75,6 +75,7 @@ from .grid_solve import (
     release_solver_memory,
     solve_mixed_precision,
     solve_nested_dissection,
+    window_inside,
 )
 from .pardiso import pardiso_available, pardiso_unavailable_reason
 
@@ -166,7 +167,7 @@ def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) 
         neighbours[k] = padded[1 + dy:1 + dy + H, 1 + dx:1 + dx + W]
 
     # Window statistics over the in-image neighbours plus the centre.
-    mean = _sum_maps(neighbours)
+    mean = neighbours.sum(0)  # numpy adds the 8 maps in order, as a loop would
     mean += grey
     mean /= count
     var, term = np.zeros((H, W)), np.empty((H, W))
@@ -189,7 +190,7 @@ def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) 
     # exp(-inf) = 0 for the neighbours outside the image. (PyTorch's exp is 2.6x faster here, but a process
     # forked after PyTorch ran OpenMP threads hangs in it: DataLoader workers, multiprocessing pools.)
     weights = np.exp(diff2, out=diff2)
-    total = _sum_maps(weights)
+    total = weights.sum(0)
     np.negative(total, out=total)
     weights /= total  # the off-diagonal entries, -w_cn
 
@@ -209,20 +210,12 @@ def colorization_system(rgb: np.ndarray, known: np.ndarray, alpha: float = 1.0) 
 def _window_outside(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
     """(8, H, W) bool, where each neighbour offset falls outside the image, and (H, W) float, the in-image
     pixels of each 3x3 window (centre included). Read-only, shared."""
-    inside = np.pad(np.ones((H, W), bool), 1)
-    outside = ~np.stack([inside[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in _OFFSETS])
-    count = (9 - outside.sum(0)).astype(np.float64)
+    inside = window_inside(H, W)
+    outside = ~np.delete(inside, 4, axis=0)  # the centre (offset 0, 0) is always inside
+    count = inside.sum(0).astype(np.float64)
     for array in (outside, count):
         array.flags.writeable = False
     return outside, count
-
-
-def _sum_maps(maps: np.ndarray) -> np.ndarray:
-    """maps[0] + maps[1] + ... in that order (what ``maps.sum(0)`` does over a leading axis), a new array."""
-    total = maps[0].copy()
-    for m in maps[1:]:
-        total += m
-    return total
 
 
 def _check_inputs(rgb, depth) -> tuple[np.ndarray, np.ndarray]:

@@ -87,14 +87,15 @@ class PardisoLU:
 
     The symbolic analysis runs once, in the constructor; ``factorize`` then takes each new matrix of that
     pattern (its CSR ``data`` array) into the memory of the last factors, ``solve`` solves with the last one.
-    ``release_factor`` frees the numbers of the factors and keeps the analysis (a 375x1242 9-point grid: analysis ~250 MB, float32 factors ~210 MB).
+    ``release_factor`` frees the numbers of the factors and keeps the analysis (a 375x1242 9-point grid:
+    analysis ~250 MB, float32 factors ~180 MB).
     Not thread-safe by itself: hold ``lock`` around a factorise-solve sequence shared between threads.
 
     Args:
         indptr, indices: the CSR pattern (sorted column indices in each row), shape (n + 1,) and (nnz,).
         order: (n,) permutation, ``order[k]`` = the row/column eliminated k-th.
         dtype: ``np.float32`` (single-precision factors) or ``np.float64``.
-        structurally_symmetric: the pattern holds (j, i) wherever it holds (i, i) (checked): PARDISO's matrix
+        structurally_symmetric: the pattern holds (j, i) wherever it holds (i, j) (checked): PARDISO's matrix
             type 1 instead of 11, pivots on the diagonal only (perturbed if tiny) and a kernel that skips the
             nonsymmetric type's pivot search: the same factors' nonzeros, a 375x1242 9-point grid factorised
             in float32 about 1.5x faster (docs/benchmarks.md). Right for diagonally dominant matrices.
