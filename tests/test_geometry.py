@@ -19,6 +19,7 @@ from selfsup_geo.geometry import (
     stereo_transform,
     transform_points_map,
 )
+from selfsup_geo.geometry.warp import _normalised_grid, _source_pixels_composed, project_to_source
 
 H, W = 48, 160
 
@@ -173,6 +174,64 @@ def test_inverse_warp_gradcheck():
     vec = torch.tensor([[0.1, 0.013, 0.05, 0.007, 0.01, 0.003]], dtype=torch.float64, requires_grad=True)
     fn = lambda s, d, v: inverse_warp(s, d, pose_vec_to_mat(v), K)[0]
     assert torch.autograd.gradcheck(fn, (src, depth, vec), atol=1e-6)
+
+
+def _awkward_projection_inputs(batch_T: int):
+    """Depth with an unknown pixel, a skewed K, and poses that put some points behind the source camera."""
+    gen = torch.Generator().manual_seed(3)
+    B, h, w = 2, 5, 7
+    K = torch.tensor([[[6.0, 0.3, 3.2], [0.1, 5.0, 2.1], [0.0, 0.0, 1.0]]], dtype=torch.float64).expand(B, 3, 3)
+    depth = torch.rand(B, 1, h, w, dtype=torch.float64, generator=gen) * 3 + 0.5
+    depth[0, 0, 1, 1] = 0.0
+    vec = torch.randn(batch_T, 6, dtype=torch.float64, generator=gen) * 0.2
+    vec[-1, 2] = -2.0  # the last pose moves the camera 2 m forward: the nearer points end up behind it
+    return depth, vec, K.clone()
+
+
+@pytest.mark.parametrize("batch_T", [2, 1])
+def test_project_to_source_written_gradient_equals_autograd_of_the_composed_maths(batch_T):
+    depth, vec, K = _awkward_projection_inputs(batch_T)
+    T = pose_vec_to_mat(vec)
+    pixels, points, valid = project_to_source(depth, T, K)
+    ref_pixels, ref_points, in_front = _source_pixels_composed(depth, T.expand(2, 4, 4), K)
+    assert 0 < (~in_front).sum() < in_front.numel()  # both kinds of point are there
+    torch.testing.assert_close(pixels, ref_pixels, rtol=0, atol=1e-12)
+    torch.testing.assert_close(points, ref_points, rtol=0, atol=1e-12)
+    assert pixels.is_contiguous() and points.is_contiguous() and not (valid & ~in_front).any()
+    # Behind the camera: the principal point, as the composed version's (0, 0, 1) stand-in gives.
+    torch.testing.assert_close(pixels[~in_front[:, 0]][0], K[0, :2, 2])
+
+    g_pixels = torch.randn(pixels.shape, dtype=torch.float64)
+    g_points = torch.randn(points.shape, dtype=torch.float64)
+    grads = []
+    for composed in (False, True):
+        d, v = depth.clone().requires_grad_(), vec.clone().requires_grad_()
+        T = pose_vec_to_mat(v)
+        p, x = (_source_pixels_composed(d, T.expand(2, 4, 4), K) if composed else project_to_source(d, T, K))[:2]
+        grads.append(torch.autograd.grad((p * g_pixels).sum() + (x * g_points).sum(), (d, v)))
+    for ours, ref in zip(*grads, strict=True):
+        torch.testing.assert_close(ours, ref, rtol=1e-10, atol=1e-12)
+    d, v = depth.clone().requires_grad_(), vec.clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda d, v: project_to_source(d, pose_vec_to_mat(v), K)[:2], (d, v))
+    # Only the pixels used (the photometric terms), only the points used: each gradient alone is right too.
+    assert torch.autograd.gradcheck(lambda d, v: project_to_source(d, pose_vec_to_mat(v), K)[0], (d, v))
+    assert torch.autograd.gradcheck(lambda d, v: project_to_source(d, pose_vec_to_mat(v), K)[1], (d, v))
+
+
+def test_project_to_source_with_intrinsics_that_require_grad_falls_back_to_autograd():
+    depth, vec, K = _awkward_projection_inputs(2)
+    K = K.requires_grad_()
+    pixels, _, _ = project_to_source(depth, pose_vec_to_mat(vec), K)
+    (g_K,) = torch.autograd.grad(pixels.sum(), K)
+    assert g_K[:, 0, 0].abs().min() > 0 and g_K[:, 1, 2].abs().min() > 0
+
+
+def test_normalised_grid_addresses_the_border_pixel_centres():
+    pixels = torch.tensor([[[[0.0, 0.0], [15.0, 11.0], [7.5, 5.5]]]], dtype=torch.float64)  # (1, 1, 3, 2)
+    grid = _normalised_grid(pixels, 12, 16)
+    torch.testing.assert_close(grid, torch.tensor([[[[-1.0, -1.0], [1.0, 1.0], [0.0, 0.0]]]], dtype=torch.float64))
+    x = torch.rand(1, 1, 4, 5, 2, dtype=torch.float64)[0].requires_grad_()
+    assert torch.autograd.gradcheck(lambda p: _normalised_grid(p, 6, 9), (x,))
 
 
 @pytest.mark.parametrize("tilt,yaw", [(70.0, 0.0), (15.0, 40.0), (-30.0, -20.0)])

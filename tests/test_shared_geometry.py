@@ -177,10 +177,13 @@ def test_image_gradients_are_kornias_sobel(channels, dtype):
     assert gradient_magnitude_weight(image).shape == (2, 1, 13, 17)
 
 
-@pytest.mark.parametrize("size, target", [((32, 48), (16, 24)), ((32, 48), (8, 12)), ((31, 47), (16, 24))])
+@pytest.mark.parametrize("size, target", [((32, 48), (16, 24)), ((32, 48), (8, 12)), ((31, 47), (16, 24)),
+                                          ((32, 48), (32, 16)), ((32, 48), (8, 48)), ((32, 48), (32, 48))])
 def test_area_resize_equals_area_interpolation(size, target):
-    x = torch.rand(2, 3, *size, dtype=torch.float64)
+    x = torch.rand(2, 3, *size, dtype=torch.float64, requires_grad=True)
     torch.testing.assert_close(_area_resize(x, target), F.interpolate(x, size=target, mode="area"), rtol=0, atol=1e-14)
+    assert _area_resize(x, target).data_ptr() != x.data_ptr()  # a new tensor even at the same size
+    assert torch.autograd.gradcheck(lambda t: _area_resize(t, target), (x,))
 
 
 @pytest.mark.parametrize("size", [(32, 48), (30, 46)])

@@ -40,11 +40,22 @@ def _batch_at(batch: Mapping[str, torch.Tensor], size, full: Mapping[str, torch.
 
 
 def _area_resize(x: torch.Tensor, size) -> torch.Tensor:
-    """``F.interpolate(x, size, mode="area")``; as an average pooling where the factors are integers (faster)."""
+    """``F.interpolate(x, size, mode="area")``: where the factors are integers, the mean of each block as sums of
+    strided slices (rows, then columns): the same values to rounding, and some 10x faster forward on the CPU than
+    ``avg_pool2d``, whose NCHW kernel took 8 ms of the loss's 150 at 128x416 (docs/benchmarks.md)."""
     H, W = x.shape[-2:]
-    if H % size[0] == 0 and W % size[1] == 0:
-        return F.avg_pool2d(x, (H // size[0], W // size[1]))
-    return F.interpolate(x, size=tuple(size), mode="area")
+    if H % size[0] or W % size[1]:
+        return F.interpolate(x, size=tuple(size), mode="area")
+    fh, fw = H // size[0], W // size[1]
+    if fh * fw == 1:
+        return x.clone()
+    rows = x[..., 0::fh, :]
+    for i in range(1, fh):
+        rows = rows + x[..., i::fh, :]
+    blocks = rows[..., 0::fw]
+    for j in range(1, fw):
+        blocks = blocks + rows[..., j::fw]
+    return blocks.div_(fh * fw)  # a fresh tensor: at least one factor is above 1
 
 
 def _finest(pred: torch.Tensor | list[torch.Tensor]) -> torch.Tensor:
