@@ -7,10 +7,9 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
-
-from ._checks import check_map, check_matrix, check_same_hw
 from torch.autograd.function import once_differentiable
 
+from ._checks import check_map, check_matrix, check_same_hw
 from .camera import backproject, pixel_rays, project
 from .memo import memoized
 from .pose import transform_points_map
