@@ -230,7 +230,7 @@ def test_normalised_grid_addresses_the_border_pixel_centres():
     pixels = torch.tensor([[[[0.0, 0.0], [15.0, 11.0], [7.5, 5.5]]]], dtype=torch.float64)  # (1, 1, 3, 2)
     grid = _normalised_grid(pixels, 12, 16)
     torch.testing.assert_close(grid, torch.tensor([[[[-1.0, -1.0], [1.0, 1.0], [0.0, 0.0]]]], dtype=torch.float64))
-    x = torch.rand(1, 1, 4, 5, 2, dtype=torch.float64)[0].requires_grad_()
+    x = torch.rand(1, 4, 5, 2, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda p: _normalised_grid(p, 6, 9), (x,))
 
 

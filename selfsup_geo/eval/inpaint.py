@@ -39,8 +39,8 @@ METIS here), keeps its symbolic analysis and the last factors' memory for the la
 depends on nothing else; ~430 MB a size at 375x1242, freed by ``release_solver_memory()``), and factorises
 the 10 GFLOP of a 375x1242 frame at ~14 GFLOP/s on one core, 2.3x faster than SuperLU, as a structurally
 symmetric matrix (diagonal pivots; selfsup_geo/eval/pardiso.py). ``solver="nested_dissection"`` is the float64
-nested-dissection SuperLU; ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial pivoting), the reference. All agree to rounding;
-benchmarks/bench_inpaint.py times them.
+nested-dissection SuperLU; ``solver="spsolve"`` is SciPy's plain ``spsolve`` (SuperLU, COLAMD ordering, partial
+pivoting), the reference. All agree to rounding; benchmarks/bench_inpaint.py times them.
 
 Why not an iterative solver (AMG, Krylov)? The matrix is not symmetric, and in general no diagonal scaling makes
 it so: w_cn is exp(-(g_n - g_c)^2 / csig_c) over the row's sum, csig_c differs from csig_n, and the products
