@@ -49,3 +49,9 @@ cache_codec: raw
 # the GPU, and the conversion off the workers. false: float images from the workers (what iterating the loader
 # yourself gives without calling selfsup_geo.data.finish_images).
 transfer_8bit: true
+# Each stage of the trainer (fit, validate, test) first renders what it will read into the render cache, with
+# one process per usable CPU (prefill_workers: null; a number sets them) and nothing else running, then reads it
+# back: on a CPU the rendering workers otherwise share the cores with the step (docs/data.md, "Filling the cache
+# first"). Needs cache_dir; false renders in the DataLoader workers as the samples are read.
+prefill: true
+prefill_workers: null

@@ -22,7 +22,9 @@ class SyntheticDataModule(SplitDataModule):
     the paper reads them) renders the right images of the previous frames, ``prev_ground_truth`` (likewise) delivers
     the depth and normals of the previous frames. ``test_loss`` (True here, False in that config) gives the test split
     every view the loss needs; False renders only the view the test metrics read (``reference_only``), and the test
-    logs the metrics without ``test/loss*``. Batches are collated into one shared-memory buffer per dtype
+    logs the metrics without ``test/loss*``. ``prefill`` (False here, on in that config) renders what each of the
+    trainer's stages will read into the cache first, in ``prefill_workers`` processes (None: one per usable CPU),
+    with nothing else running (``SplitDataModule.prefill_cache``, ``data/prefill.py``); it needs ``cache_dir``. Batches are collated into one shared-memory buffer per dtype
     (``data/collate.py``).
     """
 
@@ -53,12 +55,14 @@ class SyntheticDataModule(SplitDataModule):
         prev_stereo: bool = True,
         prev_ground_truth: bool = True,
         test_loss: bool = True,
+        prefill: bool = False,
+        prefill_workers: int | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         for name, n in (("num_train", num_train), ("num_val", num_val), ("num_test", num_test)):
             _positive_int(name, n)
-        self._init_loading(batch_size, num_workers, seed, pin_memory)
+        self._init_loading(batch_size, num_workers, seed, pin_memory, prefill, prefill_workers)
         common = {
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,
             "num_prev_frames": num_prev_frames, "sensor_effects": sensor_effects, "noise_std": noise_std,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import inspect
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -221,6 +222,22 @@ class SyntheticStreetDataset(Dataset):
         if colour is not None and self.deliver_8bit:
             sample[COLOUR_MATRIX], sample[COLOUR_OFFSET] = (torch.from_numpy(c) for c in colour)
         return sample
+
+    def missing_from_cache(self, indices: Iterable[int]) -> list[int]:
+        """Those of ``indices`` (checked) that have no entry in the render cache, in order; all of them without a
+        cache. An entry that is there but corrupt counts as present: reading it re-renders it."""
+        indices = [self._check(int(i)) for i in indices]
+        if self.cache is None:
+            return indices
+        return [i for i in indices if not self.cache.path(i).is_file()]
+
+    def fill_cache(self, index: int) -> None:
+        """Render sample ``index`` into the render cache unless it is there already (``data/prefill.py``)."""
+        if self.cache is None:
+            raise ValueError("fill_cache needs a render cache: this dataset was built with cache_dir=None")
+        index = self._check(index)
+        if not self.cache.path(index).is_file():
+            self.cache.store(index, self.render(index))
 
     def render(self, index: int) -> dict[str, np.ndarray]:
         """What the render cache stores for sample ``index``, rendered afresh (``_layout`` names its arrays): the
