@@ -1,6 +1,7 @@
 """Where a training step's time goes: data, forward, loss, backward + optimiser step.
 
-    python benchmarks/bench_step.py [--steps 15] [--warmup 3] [--sizes 128x416 160x608] [--threads 1 2] [overrides ...]
+    python benchmarks/bench_step.py [--steps 15] [--warmup 3] [--sizes 128x416 160x608] [--threads 1 2]
+                                    [--malloc keep|default] [overrides ...]
 
 For each input size it builds the trainer's composed config (default: synthetic data with 2 workers, small nets,
 loss=full with its 4-level pyramid) and first draws all the batches from the data loader, timing each: that is
@@ -17,7 +18,8 @@ batches, it times two baselines:
 
 It prints medians, samples/s and the process's peak resident memory. ``--threads`` times the compute at each torch
 thread count in turn (the loss's many small elementwise operators gain less from a second thread than the nets'
-convolutions do, so the loss's share depends on it).
+convolutions do, so the loss's share depends on it). ``--malloc keep`` (default) sets glibc's malloc as training
+does (``keep_freed_memory: true``, selfsup_geo/allocator.py); ``default`` leaves glibc's page-faulting defaults.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import time
 import torch
 from hydra.utils import instantiate
 
+from selfsup_geo.allocator import keep_freed_memory
 from selfsup_geo.config import compose
 from selfsup_geo.data import finish_images
 
@@ -96,10 +99,14 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="+", default=["128x416", "160x608"])
     parser.add_argument("--threads", nargs="+", type=int, default=[torch.get_num_threads()],
                         help="torch thread counts to time the compute at, each in turn (default: torch's own)")
+    parser.add_argument("--malloc", choices=["keep", "default"], default="keep",
+                        help="keep: glibc keeps freed memory, as training sets it (selfsup_geo/allocator.py); "
+                             "default: glibc's own thresholds")
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
+    kept = args.malloc == "keep" and keep_freed_memory()
     print(f"torch threads {args.threads}, {args.steps} steps after {args.warmup} warm-up, "
-          f"overrides: {args.overrides or 'none'}")
+          f"malloc: {'freed memory kept' if kept else 'defaults'}, overrides: {args.overrides or 'none'}")
     for size in args.sizes:
         for threads in args.threads:
             torch.set_num_threads(threads)

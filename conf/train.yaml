@@ -33,6 +33,10 @@ optimized_metric: val/abs_rel
 # ---- reliability (docs/reliability.md) ----
 # last.ckpt is written every N optimiser steps (and at the end), atomically: a run killed at any moment and
 # restarted with `ckpt_path=last` (same run directory) loses at most the steps since the last write.
+# glibc's malloc keeps the memory a step frees for the next step instead of unmapping it and page-faulting it in
+# again (selfsup_geo/allocator.py): 0.75x the step at 160x608 and about 0.9x at 128x416 on a 2-core CPU, for a
+# resident size that stays at its peak. No effect with another allocator. false: glibc's defaults.
+keep_freed_memory: true
 checkpoint_every_n_steps: 100
 # A run resumed in the middle of an epoch continues that epoch's data order where it stopped (the training
 # DataLoader becomes a ResumableDataLoader), and the torch/numpy/python RNG states travel in checkpoints.

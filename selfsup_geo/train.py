@@ -23,6 +23,7 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from .allocator import keep_freed_memory
 from .checkpoint import CheckpointError, architecture_mismatch, load_checkpoint
 from .config import CONFIG_DIR
 from .data.kitti import KittiFormatError
@@ -175,6 +176,8 @@ def train(cfg: DictConfig, extra_callbacks: list[L.Callback] | None = None) -> d
     ``extra_callbacks`` join the configured ones (for code that drives training from Python).
     """
     check_config(cfg)
+    if cfg.get("keep_freed_memory", True):
+        keep_freed_memory()  # before the first step and the DataLoader workers' fork (selfsup_geo/allocator.py)
     output_dir = prepare_output_dir(cfg.paths.output_dir)
     overwrite = overwrites_a_finished_job(output_dir, cfg.get("ckpt_path"))
     if overwrite:
