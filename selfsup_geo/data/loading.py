@@ -6,10 +6,10 @@ import logging
 from collections.abc import Callable
 
 import lightning as L
-import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
+from .checks import non_negative_int, positive_int, true_or_false
 from .images import finish_images
 from .prefill import FillReport, fill_cache, supports_prefill, upcoming_indices, usable_cpus
 
@@ -37,21 +37,12 @@ class SplitDataModule(L.LightningDataModule):
 
     def _init_loading(self, batch_size: int, num_workers: int, seed: int, pin_memory: bool | None,
                       prefill: bool = False, prefill_workers: int | None = None) -> None:
-        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size <= 0:
-            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
-        if isinstance(num_workers, bool) or not isinstance(num_workers, (int, np.integer)) or num_workers < 0:
-            raise ValueError(f"num_workers must be a non-negative integer, got {num_workers!r}")
-        self.batch_size, self.num_workers, self.seed = int(batch_size), int(num_workers), int(seed)
+        self.batch_size = positive_int("batch_size", batch_size)
+        self.num_workers, self.seed = non_negative_int("num_workers", num_workers), int(seed)
         self.pin_memory = torch.cuda.is_available() if pin_memory is None else bool(pin_memory)
-        if not isinstance(prefill, (bool, np.bool_)):
-            raise ValueError(f"prefill must be true or false, got {prefill!r}")
-        if prefill_workers is not None and (isinstance(prefill_workers, bool)
-                                            or not isinstance(prefill_workers, (int, np.integer))
-                                            or prefill_workers < 0):
-            raise ValueError(f"prefill_workers must be a non-negative integer or null (one per usable CPU), "
-                             f"got {prefill_workers!r}")
-        self.prefill = bool(prefill)
-        self.prefill_workers = None if prefill_workers is None else int(prefill_workers)
+        self.prefill = true_or_false("prefill", prefill)
+        self.prefill_workers = None if prefill_workers is None else \
+            non_negative_int("prefill_workers", prefill_workers, " or null (one per usable CPU)")
 
     def setup(self, stage: str) -> None:
         """Lightning's hook at the start of every ``fit`` / ``validate`` / ``test``: the cache fill, if asked for."""

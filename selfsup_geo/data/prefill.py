@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler, SequentialSampler
 
+from .checks import non_negative_int
+
 log = logging.getLogger(__name__)
 
 __all__ = ["FillReport", "fill_cache", "supports_prefill", "upcoming_indices", "usable_cpus"]
@@ -82,8 +84,7 @@ def fill_cache(plan: Sequence[tuple[str, object, Iterable[int]]], processes: int
     the datasets' caches, so runs filling the same cache at once are safe; an entry that exists but turns out
     corrupt when read is re-rendered then, as without a fill.
     """
-    if isinstance(processes, bool) or not isinstance(processes, int) or processes < 0:
-        raise ValueError(f"processes must be a non-negative integer, got {processes!r}")
+    processes = non_negative_int("processes", processes)
     start = time.perf_counter()
     items, counts = [], {}
     for name, dataset, indices in plan:
@@ -123,8 +124,7 @@ def upcoming_indices(loader: DataLoader, num_batches: int) -> list[int] | None:
     One epoch is enough to fill a cache: once a run has read every sample of it (under DDP, every rank its shard),
     every sample of the dataset is stored, and later epochs read them back.
     """
-    if isinstance(num_batches, bool) or not isinstance(num_batches, int) or num_batches < 0:
-        raise ValueError(f"num_batches must be a non-negative integer, got {num_batches!r}")
+    num_batches = non_negative_int("num_batches", num_batches)
     if loader.batch_size is None or loader.batch_sampler is None:
         return None
     sampler = loader.sampler

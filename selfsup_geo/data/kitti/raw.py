@@ -26,6 +26,7 @@ import torch
 from torch.utils.data import Dataset, default_collate
 
 from ...geometry import resize_intrinsics, stereo_transform
+from ..checks import positive_int
 from .calib import KittiCalibration, load_raw_calibration
 from .depth import generate_depth_map
 from .errors import KittiFormatError, location
@@ -35,12 +36,6 @@ log = logging.getLogger(__name__)
 
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
 ON_BAD_FILE = ("error", "skip", "replace")
-
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 class KittiRawDataset(Dataset):
@@ -87,7 +82,7 @@ class KittiRawDataset(Dataset):
                                    "holding the date folders, e.g. 2011_09_26/)")  # fmt: skip
         if on_bad_file not in ON_BAD_FILE:
             raise ValueError(f"on_bad_file must be one of {ON_BAD_FILE}, got {on_bad_file!r}")
-        self.height, self.width = _positive_int("height", height), _positive_int("width", width)
+        self.height, self.width = positive_int("height", height), positive_int("width", width)
         self.with_stereo, self.with_prev = bool(with_stereo), bool(with_prev)
         self.prev_stereo = bool(prev_stereo)
         self.augment, self.flip, self.load_depth_gt = bool(augment), bool(flip), bool(load_depth_gt)

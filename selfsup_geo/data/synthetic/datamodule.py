@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import os
 
+from ..checks import positive_int
 from ..collate import packed_collate
 from ..loading import SplitDataModule
-from .dataset import SyntheticStreetDataset, _positive_int
+from .dataset import SyntheticStreetDataset
 
 
 class SyntheticDataModule(SplitDataModule):
@@ -61,7 +62,7 @@ class SyntheticDataModule(SplitDataModule):
         super().__init__()
         self.save_hyperparameters()
         for name, n in (("num_train", num_train), ("num_val", num_val), ("num_test", num_test)):
-            _positive_int(name, n)
+            positive_int(name, n)
         self._init_loading(batch_size, num_workers, seed, pin_memory, prefill, prefill_workers)
         common = {
             "height": height, "width": width, "seed": seed, "frames_per_scene": frames_per_scene,

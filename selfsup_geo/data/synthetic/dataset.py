@@ -24,6 +24,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
+from ..checks import non_negative, non_negative_int, positive_int, true_or_false
 from ..images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
@@ -38,18 +39,6 @@ _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); 
 # describes the code this process runs even if the sources are edited later.
 CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}",
                                    f"scipy {scipy.__version__}"))  # scipy: the sensor noise's normal quantiles
-
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _non_negative(name: str, value) -> float:
-    if not isinstance(value, (int, float, np.number)) or isinstance(value, bool) or not value >= 0:
-        raise ValueError(f"{name} must be a non-negative number, got {value!r}")
-    return float(value)
 
 
 class SyntheticStreetDataset(Dataset):
@@ -133,28 +122,20 @@ class SyntheticStreetDataset(Dataset):
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        self.split, self.seed = split, int(seed)
-        self.num_samples = _positive_int("num_samples", num_samples)
-        self.height = _positive_int("height", height)
-        self.width = _positive_int("width", width)
-        self.frames_per_scene = _positive_int("frames_per_scene", frames_per_scene)
-        self.num_prev_frames = _positive_int("num_prev_frames", num_prev_frames)
+        self.split, self.seed = split, non_negative_int("seed", seed)
+        self.num_samples = positive_int("num_samples", num_samples)
+        self.height = positive_int("height", height)
+        self.width = positive_int("width", width)
+        self.frames_per_scene = positive_int("frames_per_scene", frames_per_scene)
+        self.num_prev_frames = positive_int("num_prev_frames", num_prev_frames)
         self.augment, self.sensor_effects = bool(augment), bool(sensor_effects)
         self.deliver_8bit = bool(deliver_8bit)
-        if not isinstance(prev_stereo, (bool, np.bool_)):
-            raise ValueError(f"prev_stereo must be true or false, got {prev_stereo!r}")
-        self.prev_stereo = bool(prev_stereo)
-        if not isinstance(prev_ground_truth, (bool, np.bool_)):
-            raise ValueError(f"prev_ground_truth must be true or false, got {prev_ground_truth!r}")
-        self.prev_ground_truth = bool(prev_ground_truth)
-        if not isinstance(reference_only, (bool, np.bool_)):
-            raise ValueError(f"reference_only must be true or false, got {reference_only!r}")
-        self.reference_only = bool(reference_only)
-        self.noise_std = _non_negative("noise_std", noise_std)
+        self.prev_stereo = true_or_false("prev_stereo", prev_stereo)
+        self.prev_ground_truth = true_or_false("prev_ground_truth", prev_ground_truth)
+        self.reference_only = true_or_false("reference_only", reference_only)
+        self.noise_std = non_negative("noise_std", noise_std)
         self._noise_table = None  # noise_std times the normal quantiles, made when first needed
-        self.exposure_jitter = _non_negative("exposure_jitter", exposure_jitter)
+        self.exposure_jitter = non_negative("exposure_jitter", exposure_jitter)
         if self.exposure_jitter >= 1:
             raise ValueError(f"exposure_jitter must be below 1, got {exposure_jitter!r}")
         self.moving_cars = check_moving_cars(moving_cars)
