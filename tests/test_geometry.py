@@ -28,8 +28,10 @@ def angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.rad2deg(torch.arccos((a * b).sum(1).clamp(-1, 1)))
 
 
-def test_backproject_project_round_trip():
+@pytest.mark.parametrize("skew", [0.0, 0.3])
+def test_backproject_project_round_trip(skew):
     K = kitti_like_K(H, W, batch=2)
+    K[:, 0, 1] = skew  # the rays invert the whole K, as project applies it
     depth = torch.rand(2, 1, H, W, dtype=torch.float64) * 30 + 1
     pixels, z = project(backproject(depth, K), K)
     v, u = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64), indexing="ij")

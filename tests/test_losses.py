@@ -344,17 +344,18 @@ def test_depth_normal_gradient_scale_scales_only_the_normals_gradient(scene):
 
 def test_normal_direction_target_blur_keeps_a_plane_and_removes_roughness(scene):
     from selfsup_geo.losses import NormalDirection
+    from selfsup_geo.losses.base import TermOutput
     from selfsup_geo.losses.normal_direction import _normal_direction
 
     s = scene
-    _, exact = _normal_direction(s["normals"], s["inv_depth"], s["K"], True, 0)
-    _, blurred = _normal_direction(s["normals"], s["inv_depth"], s["K"], True, 2)
+    exact = TermOutput(*_normal_direction(s["normals"], s["inv_depth"], s["K"], True, 0)).map
+    blurred = TermOutput(*_normal_direction(s["normals"], s["inv_depth"], s["K"], True, 2)).map
     inner = (..., slice(3, -3), slice(3, -3))
     assert exact[inner].max() < 1e-9 and blurred[inner].max() < 1e-9  # a plane: its own normals either way
     g = torch.Generator().manual_seed(0)
     rough = s["inv_depth"] * (1 + 0.02 * torch.randn(s["inv_depth"].shape, generator=g, dtype=s["inv_depth"].dtype))
-    _, rough_exact = _normal_direction(s["normals"], rough, s["K"], True, 0)
-    _, rough_blurred = _normal_direction(s["normals"], rough, s["K"], True, 2)
+    rough_exact = TermOutput(*_normal_direction(s["normals"], rough, s["K"], True, 0)).map
+    rough_blurred = TermOutput(*_normal_direction(s["normals"], rough, s["K"], True, 2)).map
     assert rough_blurred[inner].mean() < 0.25 * rough_exact[inner].mean()
     with pytest.raises(ValueError, match="target_blur"):
         NormalDirection(target_blur=-1)

@@ -6,8 +6,10 @@ v = row), as in OpenCV and kornia, so ``grid_sample(..., align_corners=True)`` a
 
 from __future__ import annotations
 
+import functools
+
 import torch
-from kornia.geometry.depth import depth_to_3d_v2
+from kornia.utils import create_meshgrid
 
 from ._checks import check_map, check_matrix
 from .memo import memoized
@@ -19,6 +21,15 @@ __all__ = ["backproject", "crop_intrinsics", "pixel_rays", "project", "resize_in
 def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Rays ``X~(p) = K^-1 p`` of every pixel, with z = 1.
 
+    One batched product of the inverse intrinsics with the homogeneous pixel grid (kornia's ``create_meshgrid``
+    in pixel units, kept per size). For intrinsics without skew these are the values of kornia's
+    ``depth_to_3d_v2`` of a unit depth to float rounding (tested), 6x faster at 128x416 than that call, which
+    builds the grid and a channels-last map at every call (and the loss asks at every step and pyramid level);
+    with skew they invert the whole K, as :func:`project` applies it (kornia's unprojection drops ``K01``: a
+    round trip was 0.29 pixels off at a skew of 0.3). NCHW-contiguous: a permuted channels-last view would make
+    every product with a (B, 1, H, W) map channels-last too (the result follows the rays), which puts the
+    transforms' batched products and the per-component maths downstream on strided slow paths.
+
     Args:
         K: (B, 3, 3) intrinsics.
 
@@ -26,11 +37,24 @@ def pixel_rays(K: torch.Tensor, height: int, width: int) -> torch.Tensor:
         (B, 3, H, W) rays.
     """
     check_matrix("K", K, 3)
-    ones = K.new_ones(K.shape[0], height, width)
-    # NCHW-contiguous: kornia returns (B, H, W, 3), and a permuted view would make every product with a
-    # (B, 1, H, W) map channels-last too (a one-channel map is both layouts; the result follows the rays), which
-    # puts the transforms' batched products and the per-component maths downstream on strided slow paths.
-    return depth_to_3d_v2(ones, K).permute(0, 3, 1, 2).contiguous()
+    grid = _homogeneous_pixels(height, width, K.dtype, K.device)
+    return (torch.linalg.inv(K) @ grid).view(K.shape[0], 3, height, width)
+
+
+def _homogeneous_pixels(height: int, width: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """(3, H W) pixel coordinates (u, v, 1), row by row; kept per size, dtype and device (read only)."""
+    if torch.compiler.is_compiling():  # a traced graph makes its own constants
+        return _make_homogeneous_pixels(height, width, dtype, device)
+    return _cached_homogeneous_pixels(height, width, dtype, torch.device(device))
+
+
+def _make_homogeneous_pixels(height: int, width: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    uv = create_meshgrid(height, width, normalized_coordinates=False, device=device, dtype=dtype)  # (1, H, W, 2)
+    uv = uv.reshape(height * width, 2).t()
+    return torch.cat([uv, uv.new_ones(1, height * width)])
+
+
+_cached_homogeneous_pixels = functools.lru_cache(maxsize=16)(_make_homogeneous_pixels)
 
 
 @memoized

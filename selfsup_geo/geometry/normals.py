@@ -115,15 +115,12 @@ class _MeanCrossNormals(torch.autograd.Function):
         X, Y, Z = points.unbind(1)
         per_axis = [_border_zero_differences(c) for c in (X, Y, Z)]
         diffs = [tuple(axis[k] for axis in per_axis) for k in range(4)]  # right, down, left, up as (x, y, z)
-        s = [torch.zeros_like(X) for _ in range(3)]
         units, inv_norms, unclamped = [], [], []
         for k in range(4):
             n = _fused_cross(diffs[k], diffs[(k + 1) % 4])
             inv, keep = _clamped_inv_norm(n, eps)
-            u = tuple(c.mul_(inv) for c in n)
-            for acc, c in zip(s, u):
-                acc.add_(c)
-            units.append(u), inv_norms.append(inv), unclamped.append(keep)
+            units.append(tuple(c.mul_(inv) for c in n)), inv_norms.append(inv), unclamped.append(keep)
+        s = [torch.add(a, b).add_(c).add_(d) for a, b, c, d in zip(*units)]
         rho, unclamped_s = _clamped_inv_norm(s, eps)
         facing_away = torch.gt(_dot_(s, (X, Y, Z)), 0, out=torch.empty_like(rho))  # float, as the masks above
         sigma_rho = torch.addcmul(rho, rho, facing_away, value=-2)
@@ -144,15 +141,15 @@ class _MeanCrossNormals(torch.autograd.Function):
         g = grad.unbind(1)
         along = _dot_(v, g).mul_(unclamped_s)
         g_s = [torch.addcmul(gc, vc, along, value=-1).mul_(sigma_rho) for gc, vc in zip(g, v)]
-        g_diffs = [[torch.zeros_like(g_s[0]) for _ in range(3)] for _ in range(4)]
+        g_n = []
         for k in range(4):
             u = units[k]
             along = _dot_(u, g_s).mul_(unclamped[k])
-            g_n = tuple(torch.addcmul(gc, uc, along, value=-1).mul_(inv_norms[k]) for gc, uc in zip(g_s, u))
-            for acc, c in zip(g_diffs[k], _fused_cross(diffs[(k + 1) % 4], g_n)):
-                acc.add_(c)
-            for acc, c in zip(g_diffs[(k + 1) % 4], _fused_cross(g_n, diffs[k])):
-                acc.add_(c)
+            g_n.append(tuple(torch.addcmul(gc, uc, along, value=-1).mul_(inv_norms[k]) for gc, uc in zip(g_s, u)))
+        # Difference k is the first factor of n_k and the second of n_{k-1}: g_{a_k} = b_k x g_{n_k} + g_{n_{k-1}} x a_{k-1}.
+        g_diffs = [[first.add_(second) for first, second in zip(_fused_cross(diffs[(k + 1) % 4], g_n[k]),
+                                                                 _fused_cross(g_n[k - 1], diffs[k - 1]))]
+                   for k in range(4)]
         g_points = grad.new_zeros(grad.shape)
         for axis in range(3):
             g_right, g_down, g_left, g_up = (g_diffs[k][axis] for k in range(4))

@@ -9,6 +9,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 from ..geometry.memo import memoized
 
@@ -16,6 +17,7 @@ __all__ = [
     "LossTerm",
     "TermOutput",
     "available_terms",
+    "channel_l1",
     "directional_edge_weights",
     "forward_differences",
     "gradient_magnitude_weight",
@@ -26,11 +28,45 @@ __all__ = [
 ]
 
 
-class TermOutput(NamedTuple):
-    """A term's value and, where it has one, its (B, 1, H, W) per-pixel map (for pictures, not for the loss)."""
-
+class _TermOutputFields(NamedTuple):
     loss: torch.Tensor
-    map: torch.Tensor | None = None
+    map: torch.Tensor | Callable[[], torch.Tensor] | None = None
+
+
+class TermOutput(_TermOutputFields):
+    """A term's value and, where it has one, its (B, 1, H, W) per-pixel map (for pictures, not for the loss).
+
+    The map may be given as a function of no arguments that makes it: it is then made only when someone reads it
+    (``output.map``, or :attr:`~selfsup_geo.losses.CompositeOutput.maps`: the visualisation callback does, a
+    training step does not), once, so the passes that build a picture are not paid at every step and pyramid
+    level. ``output.map`` is always the tensor (or None); ``output[1]`` is what the term gave.
+    """
+
+    __slots__ = ()
+
+    def __new__(cls, loss: torch.Tensor, map: torch.Tensor | Callable[[], torch.Tensor] | None = None):
+        if callable(map) and not isinstance(map, _MadeOnce):
+            map = _MadeOnce(map)
+        return super().__new__(cls, loss, map)
+
+    @property
+    def map(self) -> torch.Tensor | None:
+        made = self[1]
+        return made() if callable(made) else made
+
+
+class _MadeOnce:
+    """A function of no arguments, called at most once: later calls return the first call's result."""
+
+    __slots__ = ("_make", "_result")
+
+    def __init__(self, make: Callable[[], torch.Tensor]):
+        self._make, self._result = make, None
+
+    def __call__(self) -> torch.Tensor:
+        if self._make is not None:
+            self._result, self._make = self._make(), None  # drops what the function held
+        return self._result
 
 
 class LossTerm(nn.Module):
@@ -78,6 +114,40 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor | None = None) -> torch
         return values.mean()
     mask = mask.to(values.dtype)
     return (values * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def channel_l1(a: torch.Tensor, b: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    """``scale * sum_c |a_c - b_c|`` of two (B, C, H, W) maps: (B, 1, H, W), differentiable in both.
+
+    ``(a - b).abs().sum(1, keepdim=True)`` with the gradient written out: ``scale * sign(a - b) * g`` into ``a``
+    and its negative into ``b``, the negation folded into the (B, 1, H, W) gradient when only ``b`` needs one (the
+    warped view of L_P). Autograd's record of the same takes a sign pass, a product and a negation over the C
+    channels; this is a sign and one product.
+    """
+    return _ChannelL1.apply(a, b, float(scale))
+
+
+class _ChannelL1(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, a, b, scale):
+        difference = a - b
+        ctx.save_for_backward(difference)
+        ctx.scale = scale
+        out = difference.abs().sum(1, keepdim=True)
+        return out.mul_(scale) if scale != 1.0 else out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        (difference,) = ctx.saved_tensors
+        need_a, need_b = ctx.needs_input_grad[:2]
+        g = grad * ctx.scale if ctx.scale != 1.0 else grad
+        if need_a:
+            g_a = torch.sign(difference).mul_(g)
+            return g_a, (-g_a if need_b else None), None
+        if need_b:
+            return None, torch.sign(difference).mul_(-g), None
+        return None, None, None
 
 
 def forward_differences(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -63,7 +63,7 @@ class SupervisedDepth(LossTerm):
         gt = depth_at(depth_gt.to(inv_depth.dtype), inv_depth.shape[-2:])
         valid = (gt > self.min_depth) & (gt < self.max_depth)
         error = (inv_depth_to_depth(inv_depth).log() - gt.clamp_min(self.min_depth).log()).abs()
-        return TermOutput(masked_mean(error, valid), (error * valid).detach())
+        return TermOutput(masked_mean(error, valid), lambda: (error * valid).detach())
 
 
 @register_term("supervised_normals")
@@ -75,7 +75,7 @@ class SupervisedNormals(LossTerm):
         check_map("normals_gt", normals_gt, 3)
         gt, valid = normals_at(normals_gt.to(normals.dtype), normals.shape[-2:])
         error = 1.0 - (normals * gt).sum(1, keepdim=True)
-        return TermOutput(masked_mean(error, valid), (error * valid).detach())
+        return TermOutput(masked_mean(error, valid), lambda: (error * valid).detach())
 
 
 @register_term("depth_normal_gt")

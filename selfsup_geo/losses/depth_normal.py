@@ -104,7 +104,7 @@ def _depth_normal(inv_depth, normals, K, image, alpha, beta, plane_alternatives=
             best_below = torch.where(wins_below, err_below, best_below)
     G = gradient_magnitude_weight(image, alpha, beta)
     right, below = G[..., :, :-1] * right, G[..., :-1, :] * below
-    return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
+    return right.mean() + below.mean(), lambda: pad_to_full(right.detach(), below.detach())
 
 
 def depth_normal_consistency(inv_depth: torch.Tensor, normals: torch.Tensor, K: torch.Tensor,

@@ -45,11 +45,11 @@ def _normal_direction(normals, inv_depth, K, detach_target, target_blur=0, half_
         target = target.detach()
     pixel = 0.5 * (normals - target).pow(2).sum(1, keepdim=True)
     if half_weight_depth is None:
-        return pixel.mean(), pixel.detach()
+        return pixel.mean(), pixel.detach
     # The inverse-variance weighted mean sum_p w(p) e(p) / sum_p w(p): its weights average to 1, so the term
     # keeps the scale of the paper's plain mean (and a weight searched for it), whatever share of the image is far.
     weight = depth_trust_weight(depth, half_weight_depth)
-    return (weight * pixel).sum() / weight.sum(), (weight * pixel).detach()
+    return (weight * pixel).sum() / weight.sum(), lambda: (weight * pixel).detach()
 
 
 def normal_direction(normals: torch.Tensor, inv_depth: torch.Tensor, K: torch.Tensor,

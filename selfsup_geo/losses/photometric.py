@@ -9,7 +9,7 @@ from kornia.metrics import ssim
 
 from ..geometry import inv_depth_to_depth, project_to_source, sample
 from ..geometry._checks import check_map, check_same_hw
-from .base import LossTerm, TermOutput, masked_mean, register_term
+from .base import LossTerm, TermOutput, channel_l1, masked_mean, register_term
 from .reprojection import automask, min_reprojection, stereo_occlusion
 
 __all__ = ["PhotometricLoss", "PhotometricSelection", "photometric_error", "photometric_loss"]
@@ -37,11 +37,13 @@ def photometric_error(target: torch.Tensor, warped: torch.Tensor, ssim_weight: f
     """
     if channel_reduction not in CHANNEL_REDUCTIONS:
         raise ValueError(f"channel_reduction must be one of {CHANNEL_REDUCTIONS}, got {channel_reduction!r}")
-    error = (target - warped).abs().mean(1, keepdim=True)
-    if ssim_weight > 0:
-        dssim = (1.0 - ssim(target, warped, window_size=3, max_val=1.0)).mean(1, keepdim=True) / 2
-        error = (1.0 - ssim_weight) * error + ssim_weight * dssim.clamp(0, 1)
-    return error * target.shape[1] if channel_reduction == "sum" else error
+    channels = target.shape[1]
+    if ssim_weight == 0:  # the paper's plain L1, the channel reduction folded in
+        return channel_l1(target, warped, 1.0 if channel_reduction == "sum" else 1.0 / channels)
+    error = channel_l1(target, warped, 1.0 / channels)
+    dssim = (1.0 - ssim(target, warped, window_size=3, max_val=1.0)).mean(1, keepdim=True) / 2
+    error = (1.0 - ssim_weight) * error + ssim_weight * dssim.clamp(0, 1)
+    return error * channels if channel_reduction == "sum" else error
 
 
 def photometric_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor,
@@ -181,5 +183,4 @@ class PhotometricLoss(LossTerm):
         errors, masks = self.select(image=image, inv_depth=inv_depth, K=K, image_stereo=image_stereo,
                                     T_stereo=T_stereo, image_prev=image_prev, T_t_to_prev=T_t_to_prev)
         total = sum(masked_mean(e, m) for e, m in zip(errors, masks, strict=True))
-        pixel_map = sum(e.detach() * m for e, m in zip(errors, masks, strict=True))
-        return TermOutput(total, pixel_map)
+        return TermOutput(total, lambda: sum(e.detach() * m for e, m in zip(errors, masks, strict=True)))

@@ -10,6 +10,7 @@ from ..geometry._checks import check_map, check_same_hw
 from .base import (
     LossTerm,
     TermOutput,
+    channel_l1,
     directional_edge_weights,
     forward_differences,
     gradient_magnitude_weight,
@@ -31,11 +32,10 @@ __all__ = [
 def _normal_smoothness(normals, image):
     check_map("normals", normals, 3)
     check_same_hw(normals=normals, image=image)
-    dx, dy = forward_differences(normals)
     wx, wy = directional_edge_weights(image)
-    right = dx.abs().sum(1, keepdim=True) * wx
-    below = dy.abs().sum(1, keepdim=True) * wy
-    return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
+    right = channel_l1(normals[..., :, 1:], normals[..., :, :-1]) * wx  # |d_x N|_1, forward differences
+    below = channel_l1(normals[..., 1:, :], normals[..., :-1, :]) * wy
+    return right.mean() + below.mean(), lambda: pad_to_full(right.detach(), below.detach())
 
 
 def normal_smoothness(normals: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
@@ -77,7 +77,7 @@ def _inverse_depth_smoothness(inv_depth, image, alpha, beta, weighting):
     else:
         raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
     right, below = dx.abs() * wx, dy.abs() * wy
-    return right.mean() + below.mean(), pad_to_full(right.detach(), below.detach())
+    return right.mean() + below.mean(), lambda: pad_to_full(right.detach(), below.detach())
 
 
 def inverse_depth_smoothness(inv_depth: torch.Tensor, image: torch.Tensor, alpha: float = 1.0,
@@ -136,7 +136,7 @@ def _inverse_depth_curvature(inv_depth, image, alpha, beta):
     dxx, dxy, dyy = second.unbind(2)
     G = gradient_magnitude_weight(image, alpha, beta)[..., 1:-1, 1:-1]
     curvature = (dxx.abs() + 0.5 * dxy.abs() + dyy.abs()) * G  # |H|_1 with the mixed entry counted twice
-    return curvature.mean(), torch.nn.functional.pad(curvature.detach(), (1, 1, 1, 1))
+    return curvature.mean(), lambda: torch.nn.functional.pad(curvature.detach(), (1, 1, 1, 1))
 
 
 def inverse_depth_curvature(inv_depth: torch.Tensor, image: torch.Tensor, alpha: float = 1.0,

@@ -6,16 +6,16 @@ from __future__ import annotations
 import torch
 
 from ..geometry import (
-    backproject,
+    INV_DEPTH_EPS,
     inv_depth_to_depth,
     invert_pose,
+    pixel_rays,
     project_to_source,
     rotate_normals,
     sample,
-    transform_points_map,
 )
 from ..geometry._checks import check_map, check_matrix, check_same_hw
-from .base import LossTerm, TermOutput, masked_mean, register_term
+from .base import LossTerm, TermOutput, channel_l1, masked_mean, register_term
 
 __all__ = [
     "DepthTemporalConsistency",
@@ -39,16 +39,25 @@ def _correspondences(inv_depth, T_t_to_prev, K):
 def _depth_temporal(inv_depth, inv_depth_prev, T_t_to_prev, K):
     check_same_hw(inv_depth=inv_depth, inv_depth_prev=inv_depth_prev)
     K = K.to(inv_depth.dtype)
-    # [X, Y, D^{t-1'}] = T_{t->t-1}^{-1} D^{t-1}(p) K^-1 p : the t-1 surface in frame t, on t-1's pixel grid.
-    points_in_t = transform_points_map(invert_pose(T_t_to_prev), backproject(inv_depth_to_depth(inv_depth_prev), K))
-    z = points_in_t[:, 2:3]
+    z = _prev_depth_in_t(inv_depth_prev, invert_pose(T_t_to_prev), K)
     ahead = z > _MIN_Z
     inv_prev_in_t = torch.where(ahead, 1.0 / torch.where(ahead, z, torch.ones_like(z)), torch.zeros_like(z))
     pixels, valid = _correspondences(inv_depth, T_t_to_prev, K)
     warped = sample(torch.cat([inv_prev_in_t, ahead.to(z.dtype)], 1), pixels)
     valid = valid & (warped[:, 1:2] >= _FULL_SUPPORT)
-    error = (1.0 / inv_depth_to_depth(inv_depth) - warped[:, :1]).abs()
-    return masked_mean(error, valid), (error * valid).detach()
+    error = (inv_depth + INV_DEPTH_EPS - warped[:, :1]).abs()  # 1 / D^t, as D^t = 1 / (D_inv + 1e-4)
+    return masked_mean(error, valid), lambda: (error * valid).detach()
+
+
+def _prev_depth_in_t(inv_depth_prev, T_prev_to_t, K):
+    """``D^{t-1'}``, the z of ``T_{t->t-1}^{-1} D^{t-1}(p) K^-1 p`` (the t-1 surface in frame t, on t-1's pixel
+    grid), (B, 1, H, W). Only z is used: with the rays ``r = K^-1 p`` and the transform's third row
+    ``(R_z, t_z)`` it is ``D^{t-1} <R_z, r> + t_z``, a third of the whole points map's products both ways."""
+    B, _, H, W = inv_depth_prev.shape
+    rays = pixel_rays(K, H, W).expand(B, 3, H, W).reshape(B, 3, H * W)
+    along_z = torch.bmm(T_prev_to_t[:, 2:3, :3].expand(B, 1, 3), rays).view(B, 1, H, W)  # <R_z, r>
+    t_z = T_prev_to_t[:, 2, 3].reshape(-1, 1, 1, 1)
+    return torch.addcmul(t_z, inv_depth_to_depth(inv_depth_prev), along_z)
 
 
 def depth_temporal_consistency(inv_depth: torch.Tensor, inv_depth_prev: torch.Tensor, T_t_to_prev: torch.Tensor,
@@ -85,8 +94,8 @@ def _normal_temporal(normals, normals_prev, inv_depth, T_t_to_prev, K):
     # N^{t-1'} = R_{t->t-1}^{-1} N^{t-1}: a direction in frame t-1 expressed in frame t.
     normals_prev_in_t = rotate_normals(normals_prev, invert_pose(T_t_to_prev))
     pixels, valid = _correspondences(inv_depth, T_t_to_prev, K)
-    error = (normals - sample(normals_prev_in_t, pixels)).abs().sum(1, keepdim=True)
-    return masked_mean(error, valid), (error * valid).detach()
+    error = channel_l1(normals, sample(normals_prev_in_t, pixels))
+    return masked_mean(error, valid), lambda: (error * valid).detach()
 
 
 def normal_temporal_consistency(normals: torch.Tensor, normals_prev: torch.Tensor, inv_depth: torch.Tensor,
