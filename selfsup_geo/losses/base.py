@@ -19,6 +19,7 @@ __all__ = [
     "available_terms",
     "channel_l1",
     "directional_edge_weights",
+    "forward_difference_l1",
     "forward_differences",
     "gradient_magnitude_weight",
     "image_gradients",
@@ -148,6 +149,40 @@ class _ChannelL1(torch.autograd.Function):
         if need_b:
             return None, torch.sign(difference).mul_(-g), None
         return None, None, None
+
+
+def forward_difference_l1(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``sum_c |x_c(q) - x_c(p)|`` of a (B, C, H, W) map for q the right neighbour, (B, 1, H, W-1), and the one
+    below, (B, 1, H-1, W): :func:`forward_differences` reduced by an L1 norm over the channels.
+
+    The gradient is written out: each difference's ``sign * g`` goes to its two pixels in one (B, C, H, W)
+    buffer, where autograd's record of the slices fills and copies a full-size map per slice and adds them up.
+    """
+    return _ForwardDifferenceL1.apply(x)
+
+
+class _ForwardDifferenceL1(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x):
+        dx, dy = forward_differences(x)
+        ctx.save_for_backward(dx, dy)
+        return dx.abs().sum(1, keepdim=True), dy.abs().sum(1, keepdim=True)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, g_right, g_below):
+        dx, dy = ctx.saved_tensors
+        B, C, H, W = dx.shape[0], dx.shape[1], dx.shape[2], dy.shape[3]
+        grad = dx.new_zeros(B, C, H, W)
+        if g_right is not None:
+            s = torch.sign(dx).mul_(g_right)
+            grad[..., 1:] += s
+            grad[..., :-1] -= s
+        if g_below is not None:
+            s = torch.sign(dy).mul_(g_below)
+            grad[..., 1:, :] += s
+            grad[..., :-1, :] -= s
+        return grad
 
 
 def forward_differences(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

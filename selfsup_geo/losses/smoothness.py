@@ -10,9 +10,8 @@ from ..geometry._checks import check_map, check_same_hw
 from .base import (
     LossTerm,
     TermOutput,
-    channel_l1,
     directional_edge_weights,
-    forward_differences,
+    forward_difference_l1,
     gradient_magnitude_weight,
     pad_to_full,
     register_term,
@@ -33,8 +32,8 @@ def _normal_smoothness(normals, image):
     check_map("normals", normals, 3)
     check_same_hw(normals=normals, image=image)
     wx, wy = directional_edge_weights(image)
-    right = channel_l1(normals[..., :, 1:], normals[..., :, :-1]) * wx  # |d_x N|_1, forward differences
-    below = channel_l1(normals[..., 1:, :], normals[..., :-1, :]) * wy
+    right, below = forward_difference_l1(normals)  # |d_x N|_1, |d_y N|_1
+    right, below = right * wx, below * wy
     return right.mean() + below.mean(), lambda: pad_to_full(right.detach(), below.detach())
 
 
@@ -68,7 +67,7 @@ _WEIGHTINGS = ("gradient_magnitude", "directional")
 def _inverse_depth_smoothness(inv_depth, image, alpha, beta, weighting):
     check_map("inv_depth", inv_depth, 1)
     check_same_hw(inv_depth=inv_depth, image=image)
-    dx, dy = forward_differences(inv_depth)
+    dx, dy = forward_difference_l1(inv_depth)  # |d_x D_inv|, |d_y D_inv|
     if weighting == "gradient_magnitude":
         G = gradient_magnitude_weight(image, alpha, beta)
         wx, wy = G[..., :, :-1], G[..., :-1, :]
@@ -76,7 +75,7 @@ def _inverse_depth_smoothness(inv_depth, image, alpha, beta, weighting):
         wx, wy = directional_edge_weights(image)
     else:
         raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
-    right, below = dx.abs() * wx, dy.abs() * wy
+    right, below = dx * wx, dy * wy
     return right.mean() + below.mean(), lambda: pad_to_full(right.detach(), below.detach())
 
 
