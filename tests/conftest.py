@@ -8,9 +8,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "2")
 # The synthetic world's render cache (conf/data/synthetic.yaml) goes to a folder of this test session, not to the
 # user's ~/.cache; subprocesses inherit it.
 if "SELFSUP_GEO_CACHE" not in os.environ:
+    import atexit
+    import shutil
     import tempfile
 
     os.environ["SELFSUP_GEO_CACHE"] = tempfile.mkdtemp(prefix="selfsup_geo_test_cache_")
+    atexit.register(shutil.rmtree, os.environ["SELFSUP_GEO_CACHE"], ignore_errors=True)  # made here, gone at exit
 
 
 @pytest.fixture

@@ -79,3 +79,68 @@ def test_composite_loss_makes_no_map_until_one_is_read(monkeypatch):
     assert out.maps["normal_smoothness"].shape == (1, 1, 6, 8) and len(calls) == 1
     out.maps["normal_smoothness"]
     assert len(calls) == 1
+
+
+@pytest.mark.parametrize("needs", [(True, True), (True, False), (False, True)])
+def test_plane_residuals_gradient_matches_autograd_of_the_formula(needs):
+    from selfsup_geo.geometry import INV_DEPTH_EPS, pixel_rays
+    from selfsup_geo.losses.depth_normal import _PlaneResiduals
+
+    g = torch.Generator().manual_seed(3)
+    B, H, W = 2, 5, 6
+    K = torch.tensor([[[40.0, 0.0, 3.0], [0.0, 42.0, 2.5], [0.0, 0.0, 1.0]]], dtype=torch.float64).repeat(B, 1, 1)
+    rays = pixel_rays(K, H, W)
+    inv = (torch.rand(B, 1, H, W, generator=g, dtype=torch.float64) + 0.1).requires_grad_(needs[0])
+    normals = torch.nn.functional.normalize(torch.randn(B, 3, H, W, generator=g, dtype=torch.float64), dim=1)
+    normals.requires_grad_(needs[1])
+
+    def formula(i, n):  # the residuals as the paper writes them, recorded op by op
+        c_pp = (n * rays).sum(1, keepdim=True)
+        c_r = (n[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
+        c_b = (n[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
+        return ((i[..., :, :-1] * c_r - i[..., :, 1:] * c_pp[..., :, :-1]).abs(),
+                (i[..., :-1, :] * c_b - i[..., 1:, :] * c_pp[..., :-1, :]).abs())
+
+    ours = _PlaneResiduals.apply(inv, normals, rays)
+    for a, b in zip(ours, formula(inv, normals), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-15)
+    inputs = tuple(x for x in (inv, normals) if x.requires_grad)
+
+    def run(*xs):
+        it = iter(xs)
+        return _PlaneResiduals.apply(next(it) if needs[0] else inv, next(it) if needs[1] else normals, rays)
+    assert torch.autograd.gradcheck(run, inputs)
+    # and the public function (+1e-4 on the inverse depth) against the formula
+    from selfsup_geo.losses.depth_normal import depth_normal_residuals
+    for a, b in zip(depth_normal_residuals(inv, normals, K), formula(inv + INV_DEPTH_EPS, normals), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize("needs", [(True, False), (False, True), (True, True)])
+def test_channel_squared_l2_value_and_gradient(needs):
+    from selfsup_geo.losses.base import channel_squared_l2
+
+    a = _away_from_kinks((2, 3, 4, 5), 4).requires_grad_(needs[0])
+    b = _away_from_kinks((2, 3, 4, 5), 5).requires_grad_(needs[1])
+    torch.testing.assert_close(channel_squared_l2(a, b, 0.5), 0.5 * (a - b).pow(2).sum(1, keepdim=True))
+
+    def run(*xs):
+        it = iter(xs)
+        return channel_squared_l2(next(it) if needs[0] else a, next(it) if needs[1] else b, 0.5)
+    assert torch.autograd.gradcheck(run, tuple(x for x in (a, b) if x.requires_grad))
+
+
+def test_masked_mean_value_gradient_and_empty_mask():
+    from selfsup_geo.losses import masked_mean
+
+    values = _away_from_kinks((2, 1, 4, 5), 6).requires_grad_()
+    mask = _away_from_kinks((2, 1, 4, 5), 7) > 0
+    torch.testing.assert_close(masked_mean(values, mask), values[mask].mean())
+    assert torch.autograd.gradcheck(lambda v: masked_mean(v, mask), (values,))
+    empty = masked_mean(values, torch.zeros_like(mask))
+    assert empty.item() == 0.0
+    empty.backward()
+    assert not values.grad.abs().sum()
+    # a mask broadcast over the channels takes autograd's path, the same value
+    wide = _away_from_kinks((2, 3, 4, 5), 8).requires_grad_()
+    torch.testing.assert_close(masked_mean(wide, mask), (wide * mask).sum() / mask.sum())

@@ -18,6 +18,7 @@ __all__ = [
     "TermOutput",
     "available_terms",
     "channel_l1",
+    "channel_squared_l2",
     "directional_edge_weights",
     "forward_difference_l1",
     "forward_differences",
@@ -113,8 +114,29 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor | None = None) -> torch
     """Mean of (B, 1, H, W) ``values`` over the pixels where ``mask`` is true; 0 (not NaN) when none is."""
     if mask is None:
         return values.mean()
-    mask = mask.to(values.dtype)
-    return (values * mask).sum() / mask.sum().clamp(min=1.0)
+    if values.shape != mask.shape or mask.requires_grad or torch.compiler.is_compiling():  # as autograd records it
+        mask = mask.to(values.dtype)
+        return (values * mask).sum() / mask.sum().clamp(min=1.0)
+    return _MaskedMean.apply(values, mask)
+
+
+class _MaskedMean(torch.autograd.Function):
+    """``sum(values * mask) / max(sum(mask), 1)`` of same-shaped maps: the product and its sum in one pass
+    (a dot product), and the gradient ``mask / count`` written in one pass."""
+
+    @staticmethod
+    def forward(ctx, values, mask):
+        weights = mask.to(values.dtype).reshape(-1)
+        count = weights.sum().clamp_(min=1.0)
+        ctx.save_for_backward(weights, count)
+        ctx.shape = values.shape
+        return torch.dot(values.reshape(-1), weights) / count
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        weights, count = ctx.saved_tensors
+        return (weights * (grad / count)).view(ctx.shape), None
 
 
 def channel_l1(a: torch.Tensor, b: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
@@ -148,6 +170,35 @@ class _ChannelL1(torch.autograd.Function):
             return g_a, (-g_a if need_b else None), None
         if need_b:
             return None, torch.sign(difference).mul_(-g), None
+        return None, None, None
+
+
+def channel_squared_l2(a: torch.Tensor, b: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    """``scale * sum_c (a_c - b_c)^2`` of two (B, C, H, W) maps: (B, 1, H, W), differentiable in both; the
+    gradient ``2 scale (a - b) g`` written out (autograd's ``pow`` backward takes three passes over the channels
+    where this takes one)."""
+    return _ChannelSquaredL2.apply(a, b, float(scale))
+
+
+class _ChannelSquaredL2(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, a, b, scale):
+        difference = a - b
+        ctx.save_for_backward(difference)
+        ctx.scale = scale
+        out = (difference * difference).sum(1, keepdim=True)
+        return out.mul_(scale) if scale != 1.0 else out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        (difference,) = ctx.saved_tensors
+        need_a, need_b = ctx.needs_input_grad[:2]
+        if need_a:
+            g_a = difference * (2.0 * ctx.scale * grad)
+            return g_a, (-g_a if need_b else None), None
+        if need_b:
+            return None, difference * (-2.0 * ctx.scale * grad), None
         return None, None, None
 
 

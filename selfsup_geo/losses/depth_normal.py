@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+from torch.autograd.function import once_differentiable
 
 from ..geometry import INV_DEPTH_EPS, pixel_rays
 from ..geometry._checks import check_map, check_matrix, check_same_hw
@@ -29,14 +30,50 @@ def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: to
         (B, 1, H, W-1) and (B, 1, H-1, W) residuals at pixel p.
     """
     H, W = inv_depth.shape[-2:]
-    rays = pixel_rays(K.to(normals.dtype), H, W)
-    inv = inv_depth + INV_DEPTH_EPS
-    c_pp = (normals * rays).sum(1, keepdim=True)
-    c_pq_right = (normals[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
-    c_pq_below = (normals[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
-    right = (inv[..., :, :-1] * c_pq_right - inv[..., :, 1:] * c_pp[..., :, :-1]).abs()
-    below = (inv[..., :-1, :] * c_pq_below - inv[..., 1:, :] * c_pp[..., :-1, :]).abs()
-    return right, below
+    rays = pixel_rays(K.to(normals.dtype), H, W).expand(normals.shape[0], 3, H, W)
+    return _PlaneResiduals.apply(inv_depth + INV_DEPTH_EPS, normals, rays)
+
+
+class _PlaneResiduals(torch.autograd.Function):
+    """:func:`depth_normal_residuals` with the gradient written out.
+
+    With ``r_right = inv(p) c_pq - inv(q) c_pp`` (likewise below) and ``s = sign(r) g``:
+    ``g_inv(p) += s c_pq``, ``g_inv(q) -= s c_pp``, ``g_N(p) += s (inv(p) X~(q) - inv(q) X~(p))``. Autograd's record
+    of the same is some thirty nodes over shifted slices of the three-channel maps, each slice's gradient a
+    zero-filled full-size map; here two (B, 1, H, W) buffers and one (B, 3, H, W).
+    """
+
+    @staticmethod
+    def forward(ctx, inv, normals, rays):
+        c_pp = (normals * rays).sum(1, keepdim=True)
+        c_right = (normals[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
+        c_below = (normals[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
+        right = inv[..., :, :-1] * c_right - inv[..., :, 1:] * c_pp[..., :, :-1]
+        below = inv[..., :-1, :] * c_below - inv[..., 1:, :] * c_pp[..., :-1, :]
+        ctx.save_for_backward(inv, rays, c_pp, c_right, c_below, right, below)
+        return right.abs(), below.abs()
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, g_right, g_below):
+        inv, rays, c_pp, c_right, c_below, right, below = ctx.saved_tensors
+        need_inv, need_normals = ctx.needs_input_grad[:2]
+        g_inv = torch.zeros_like(inv) if need_inv else None
+        g_normals = torch.zeros_like(rays) if need_normals else None
+        for g, r, c_pq, p, q in ((g_right, right, c_right, (..., slice(None), slice(None, -1)),
+                                  (..., slice(None), slice(1, None))),
+                                 (g_below, below, c_below, (..., slice(None, -1), slice(None)),
+                                  (..., slice(1, None), slice(None)))):
+            if g is None:
+                continue
+            s = torch.sign(r).mul_(g)
+            if need_inv:
+                g_inv[p] += s * c_pq
+                g_inv[q] -= s * c_pp[p]
+            if need_normals:
+                g_normals[p] += (s * inv[p]) * rays[q]
+                g_normals[p] -= (s * inv[q]) * rays[p]
+        return g_inv, g_normals, None
 
 
 # Fixed planes that L_DN's ``plane_alternatives`` offer beside N, as camera-frame normals (x right, y down, z

@@ -7,7 +7,7 @@ from kornia.filters import box_blur
 
 from ..geometry import inv_depth_to_depth, normals_from_depth
 from ..geometry._checks import check_map, check_same_hw
-from .base import LossTerm, TermOutput, register_term
+from .base import LossTerm, TermOutput, channel_squared_l2, register_term
 
 __all__ = ["NormalDirection", "depth_trust_weight", "normal_direction"]
 
@@ -43,7 +43,7 @@ def _normal_direction(normals, inv_depth, K, detach_target, target_blur=0, half_
         target = normals_from_depth(depth, K.to(normals.dtype))
     if detach_target:
         target = target.detach()
-    pixel = 0.5 * (normals - target).pow(2).sum(1, keepdim=True)
+    pixel = channel_squared_l2(normals, target, 0.5)  # 1/2 ||N - N_c||^2
     if half_weight_depth is None:
         return pixel.mean(), pixel.detach
     # The inverse-variance weighted mean sum_p w(p) e(p) / sum_p w(p): its weights average to 1, so the term
