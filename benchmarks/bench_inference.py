@@ -4,7 +4,9 @@
 
 For each model config and input size: median latency of one image through DepthNet + NormalNet
 (torch.inference_mode, eval), frames/s, and the baseline measured in the same run, interleaved: the two
-encoders alone, so ``nets / encoders`` is the decoders' and heads' cost on top of the backbones.
+encoders alone, so ``nets / encoders`` is the decoders' and heads' cost on top of the backbones. ``--malloc keep``
+(default) sets glibc's malloc as ``predict`` and ``evaluate`` do (``keep_freed_memory: true``,
+selfsup_geo/allocator.py); ``default`` leaves glibc's page-faulting defaults (compare in fresh processes).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import time
 import torch
 from hydra.utils import instantiate
 
+from selfsup_geo.allocator import keep_freed_memory
 from selfsup_geo.config import compose
 from selfsup_geo.models.common import normalize_image
 
@@ -36,8 +39,12 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="+", default=["128x416", "160x608"])
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--malloc", choices=["keep", "default"], default="keep",
+                        help="keep: glibc keeps freed memory, as predict and evaluate set it; default: glibc's own")
     args = parser.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}")
+    kept = args.malloc == "keep" and keep_freed_memory()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}, "
+          f"malloc: {'freed memory kept' if kept else 'defaults'}")
     print("| model | size | DepthNet+NormalNet (ms) | frames/s | encoders alone (ms) | nets / encoders |")
     print("|---|---|---|---|---|---|")
     for name in args.models:

@@ -16,6 +16,7 @@ width: null
 batch_size: 4
 num_workers: 0           # DataLoader workers for the depth task
 progress: true           # rich progress bars
+keep_freed_memory: true  # glibc keeps freed memory for the next batch (as training; selfsup_geo/allocator.py)
 median_scaling: false    # depth: per-image median scaling (off for the paper: stereo training gives metric depth)
 
 data:

@@ -15,6 +15,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationToMissingValueError, MissingMandatoryValue
 
+from .allocator import keep_freed_memory
 from .checkpoint import CheckpointError, load_module
 from .config import CONFIG_DIR
 from .eval.kitti_tasks import EvaluationInputError, run_depth, run_normal, run_pose
@@ -66,6 +67,8 @@ def network_size(cfg: DictConfig, run_cfg: DictConfig) -> tuple[int, int]:
 def evaluate(cfg: DictConfig) -> dict:
     """Run ``cfg.task`` and write its metrics; returns the result (rows of metrics plus what was used)."""
     check_config(cfg)
+    if cfg.get("keep_freed_memory", True):
+        keep_freed_memory()  # each batch's maps reuse the last one's memory (selfsup_geo/allocator.py)
     device = resolve_device(str(cfg.device))
     module, run_cfg = load_module(cfg.ckpt_path, device=device)
     size = network_size(cfg, run_cfg)

@@ -62,3 +62,26 @@ def test_the_training_entry_point_sets_it_unless_told_not_to(monkeypatch, tiny_o
         train_module.train(cfg)
         assert calls == expected
 
+
+
+@pytest.mark.parametrize("value, expected", [("true", [1]), ("false", [])])
+def test_predict_and_evaluate_set_it_before_they_load_anything_unless_told_not_to(monkeypatch, tmp_path, value,
+                                                                                    expected):
+    from selfsup_geo import evaluate as evaluate_module
+    from selfsup_geo.checkpoint import CheckpointError
+    from selfsup_geo.predict import cli as predict_module
+    from selfsup_geo.predict.errors import PredictError
+
+    missing = tmp_path / "missing.ckpt"
+    for name, module, run, error, overrides in (
+        ("predict", predict_module, predict_module.predict, PredictError,
+         [f"ckpt_path={missing}", f"input={tmp_path / 'no_such_images'}", f"output={tmp_path / 'out'}"]),
+        ("evaluate", evaluate_module, evaluate_module.evaluate, CheckpointError,
+         [f"ckpt_path={missing}", "task=depth", f"data.root={tmp_path}", f"paths.output_dir={tmp_path}"]),
+    ):
+        assert OmegaConf.load(train_module.CONFIG_DIR / f"{name}.yaml").keep_freed_memory is True
+        calls = []
+        monkeypatch.setattr(module, "keep_freed_memory", lambda calls=calls: calls.append(1) or True)
+        with pytest.raises(error):  # stops at the missing input or checkpoint, after the setting
+            run(compose([f"keep_freed_memory={value}", *overrides], config_name=name))
+        assert calls == expected, name

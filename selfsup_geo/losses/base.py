@@ -147,6 +147,8 @@ def channel_l1(a: torch.Tensor, b: torch.Tensor, scale: float = 1.0) -> torch.Te
     warped view of L_P). Autograd's record of the same takes a sign pass, a product and a negation over the C
     channels; this is a sign and one product.
     """
+    if torch.compiler.is_compiling():  # a compiled graph fuses the plain formula itself
+        return scale * (a - b).abs().sum(1, keepdim=True)
     return _ChannelL1.apply(a, b, float(scale))
 
 
@@ -177,6 +179,8 @@ def channel_squared_l2(a: torch.Tensor, b: torch.Tensor, scale: float = 1.0) -> 
     """``scale * sum_c (a_c - b_c)^2`` of two (B, C, H, W) maps: (B, 1, H, W), differentiable in both; the
     gradient ``2 scale (a - b) g`` written out (autograd's ``pow`` backward takes three passes over the channels
     where this takes one)."""
+    if torch.compiler.is_compiling():
+        return scale * (a - b).pow(2).sum(1, keepdim=True)
     return _ChannelSquaredL2.apply(a, b, float(scale))
 
 
@@ -209,6 +213,9 @@ def forward_difference_l1(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     The gradient is written out: each difference's ``sign * g`` goes to its two pixels in one (B, C, H, W)
     buffer, where autograd's record of the slices fills and copies a full-size map per slice and adds them up.
     """
+    if torch.compiler.is_compiling():
+        dx, dy = forward_differences(x)
+        return dx.abs().sum(1, keepdim=True), dy.abs().sum(1, keepdim=True)
     return _ForwardDifferenceL1.apply(x)
 
 

@@ -31,7 +31,20 @@ def depth_normal_residuals(inv_depth: torch.Tensor, normals: torch.Tensor, K: to
     """
     H, W = inv_depth.shape[-2:]
     rays = pixel_rays(K.to(normals.dtype), H, W).expand(normals.shape[0], 3, H, W)
+    if torch.compiler.is_compiling():  # a compiled graph fuses the formula itself
+        right, below = _plane_residuals(inv_depth + INV_DEPTH_EPS, normals, rays)[:2]
+        return right.abs(), below.abs()
     return _PlaneResiduals.apply(inv_depth + INV_DEPTH_EPS, normals, rays)
+
+
+def _plane_residuals(inv, normals, rays):
+    """The residuals of :func:`depth_normal_residuals` from ``1/D``, the normals and the rays (B, 3, H, W)."""
+    c_pp = (normals * rays).sum(1, keepdim=True)
+    c_right = (normals[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
+    c_below = (normals[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
+    right = inv[..., :, :-1] * c_right - inv[..., :, 1:] * c_pp[..., :, :-1]
+    below = inv[..., :-1, :] * c_below - inv[..., 1:, :] * c_pp[..., :-1, :]
+    return right, below, c_pp, c_right, c_below
 
 
 class _PlaneResiduals(torch.autograd.Function):
@@ -39,17 +52,13 @@ class _PlaneResiduals(torch.autograd.Function):
 
     With ``r_right = inv(p) c_pq - inv(q) c_pp`` (likewise below) and ``s = sign(r) g``:
     ``g_inv(p) += s c_pq``, ``g_inv(q) -= s c_pp``, ``g_N(p) += s (inv(p) X~(q) - inv(q) X~(p))``. Autograd's record
-    of the same is some thirty nodes over shifted slices of the three-channel maps, each slice's gradient a
-    zero-filled full-size map; here two (B, 1, H, W) buffers and one (B, 3, H, W).
+    of the same gives every shifted slice of the maps its own zero-filled full-size gradient and adds them up;
+    here the gradients go into one (B, 1, H, W) and one (B, 3, H, W) buffer.
     """
 
     @staticmethod
     def forward(ctx, inv, normals, rays):
-        c_pp = (normals * rays).sum(1, keepdim=True)
-        c_right = (normals[..., :, :-1] * rays[..., :, 1:]).sum(1, keepdim=True)
-        c_below = (normals[..., :-1, :] * rays[..., 1:, :]).sum(1, keepdim=True)
-        right = inv[..., :, :-1] * c_right - inv[..., :, 1:] * c_pp[..., :, :-1]
-        below = inv[..., :-1, :] * c_below - inv[..., 1:, :] * c_pp[..., :-1, :]
+        right, below, c_pp, c_right, c_below = _plane_residuals(inv, normals, rays)
         ctx.save_for_backward(inv, rays, c_pp, c_right, c_below, right, below)
         return right.abs(), below.abs()
 

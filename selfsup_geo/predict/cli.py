@@ -12,6 +12,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from ..allocator import keep_freed_memory
 from ..checkpoint import CheckpointError, load_module
 from ..config import CONFIG_DIR
 from ..geometry import resize_intrinsics
@@ -32,6 +33,8 @@ def predict(cfg: DictConfig) -> dict:
 
     # Cheap checks first, then the model.
     _check_mandatory(cfg, PredictError)
+    if cfg.get("keep_freed_memory", True):
+        keep_freed_memory()  # each batch's maps reuse the last one's memory (selfsup_geo/allocator.py)
     device = pick_device(str(cfg.device))
     given_K = load_intrinsics(cfg.get("intrinsics"))
     if given_K is None:
