@@ -17,7 +17,8 @@ batch (items + collation + the copy into shared memory that hands the batch to t
 each codec's cache (float images, torch's collation: the state before 2026-12-18), and as training now has it:
 raw entries, 8-bit transfer (``deliver_8bit``: bytes handed over) and ``packed_collate`` (one shared-memory buffer
 per dtype), plus the main process's ``finish_images`` of the batch, counted as data; and the first pass as training
-has it (rendered afresh, 8-bit, packed, finished). The data's CPU is the worker's
+has it (rendered afresh, 8-bit, packed, finished), both also without the depth and normals at t (``ground_truth=False``,
+what ``data.train_ground_truth: auto`` gives a loss that does not read them). The data's CPU is the worker's
 plus the main process's receiving of the batch (mapping its shared memory). Rates are per CPU-second of this process (``time.process_time``), so a busy second core does
 not skew them; wall times are printed too. The cache lives in a temporary directory under ``--cache-root``
 (default: the system's). ``--step`` also times the training step these batches feed, in the same process (the
@@ -158,23 +159,33 @@ def cache_mode(height: int, width: int, n: int, batch: int, cache_root: str | No
                                            deliver_8bit=True, **options)  # fmt: skip
         # The first pass as training has it: rendered afresh, handed over as 8-bit packed batches, then finished
         fresh_8bit = SyntheticStreetDataset("train", n + 1, height, width, deliver_8bit=True, **options)
+        # ... and without the truth at t, which the default loss does not read (data.train_ground_truth: auto)
+        lean = {**options, "ground_truth": False}
+        raw_lean = SyntheticStreetDataset("train", n + 1, height, width, cache_dir=tmp, cache_codec="raw",
+                                          deliver_8bit=True, **lean)  # fmt: skip
+        rows["raw, no truth at t: fill (miss)"] = _timed(lambda i: raw_lean[i], n)
+        sizes["raw, no truth at t"] = np.mean([p.stat().st_size for p in raw_lean.cache.directory.glob("*.zip")])
+        fresh_lean = SyntheticStreetDataset("train", n + 1, height, width, deliver_8bit=True, **lean)
         loaders = [(name, ds, None) for name, ds in (("fresh", fresh), ("fresh four views", four_views),
                                                      *cached.items(), ("raw 8-bit", eight_bit))]
-        loaders += [("raw 8-bit packed", eight_bit, packed_collate), ("fresh 8-bit packed", fresh_8bit, packed_collate)]
+        loaders += [("raw 8-bit packed", eight_bit, packed_collate), ("fresh 8-bit packed", fresh_8bit, packed_collate),
+                    ("raw 8-bit packed, no truth at t", raw_lean, packed_collate),
+                    ("fresh 8-bit packed, no truth at t", fresh_lean, packed_collate)]
         passes = {name: [] for name, _, _ in loaders}
         for _ in range(repeats):  # interleaved, so a machine that gets busier or quieter affects all alike
             for name, ds, collate_fn in loaders:
                 passes[name].append(_loader_cpu_per_batch(ds, n, batch, collate_fn))
         per_batch = {name: float(np.median(t)) for name, t in passes.items()}
         finish = _finish_cpu_per_batch(eight_bit, batches)
-        for name in ("raw 8-bit packed", "fresh 8-bit packed"):
+        for name in ("raw 8-bit packed", "fresh 8-bit packed", "raw 8-bit packed, no truth at t",
+                     "fresh 8-bit packed, no truth at t"):
             per_batch[f"{name} + finish"] = per_batch.pop(name) + finish[0]
         step = _step_seconds(cached["raw"], batches, step_steps) if step_steps else None
     fresh_rate = 2 * n / (rows["fresh render"][0] + rows["fresh render, again"][0])
     print(f"\n{height}x{width}, augment + sensor effects, {n} samples, one core")
     for name, (cpu, wall) in rows.items():
         rate = n / cpu
-        print(f"  {name:22}: {rate:7.1f} samples/CPU-s ({1e3 * cpu / n:6.1f} ms CPU, {1e3 * wall / n:6.1f} ms wall"
+        print(f"  {name:31}: {rate:7.1f} samples/CPU-s ({1e3 * cpu / n:6.1f} ms CPU, {1e3 * wall / n:6.1f} ms wall"
               f" per sample); x{rate / fresh_rate:5.1f} fresh")
     for codec, size in sizes.items():
         print(f"  {codec} entry: {size / 1e6:.3f} MB per sample; the default splits (2000 + 64 + 200 samples): "

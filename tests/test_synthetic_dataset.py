@@ -173,6 +173,8 @@ def test_sensor_effects_are_mild():
         ({"prev_stereo": "no"}, "prev_stereo"),
         ({"prev_ground_truth": 1}, "prev_ground_truth"),
         ({"reference_only": None}, "reference_only"),
+        ({"ground_truth": "yes"}, "ground_truth"),
+        ({"ground_truth": False, "reference_only": True}, "ground_truth=True"),
     ],
 )
 def test_bad_arguments_name_the_argument(kwargs, name):
@@ -313,6 +315,77 @@ def test_training_config_leaves_out_the_previous_truth_and_a_term_that_needs_it_
         loss({"inv_depth_prev": torch.ones(1, 1, 4, 4)})
 
 
+@pytest.mark.parametrize("deliver_8bit", [False, True])
+def test_without_ground_truth_only_the_depth_and_normals_at_t_are_missing(deliver_8bit, tmp_path):
+    """ground_truth=False leaves out depth_gt and normals_gt; every other tensor (the images with their noise and
+    augmentation, the poses, the moving cars' keys) is bit for bit the full sample's, also through the render cache,
+    whose entries are keyed apart."""
+    options = {"augment": True, "sensor_effects": True, "deliver_8bit": deliver_8bit, "prev_stereo": False,
+               "prev_ground_truth": False, "moving_cars": 0.5, "cache_dir": tmp_path}
+    full, lean = small(**options), small(ground_truth=False, **options)
+    assert full.cache_key != lean.cache_key
+    for i in range(2):
+        a = full[i]
+        for b in (lean[i], lean[i]):  # rendered, then read back from the cache
+            assert set(a) - set(b) == {"depth_gt", "normals_gt"} and set(b) <= set(a)
+            for k, x in b.items():
+                assert x.dtype == a[k].dtype and torch.equal(x, a[k]), k
+    assert set(lean._layout()) == set(lean.render(0))
+    saved = full.cache.path(0).stat().st_size - lean.cache.path(0).stat().st_size
+    assert saved == pytest.approx(4 * 4 * H * W, rel=0.01)  # four float32 values a pixel, stored raw
+
+
+class _Reads:
+    """A model as the datamodule sees it: what its training step reads."""
+
+    def __init__(self, training_inputs):
+        self.training_inputs = training_inputs
+
+
+@pytest.mark.parametrize("setting, inputs, expected", [
+    ("auto", {"image", "image_stereo", "inv_depth", "K"}, False),
+    ("auto", {"image", "inv_depth", "depth_gt"}, True),
+    ("auto", {"image", "normals", "normals_gt"}, True),
+    ("auto", None, True),  # a model that cannot tell
+    (True, {"image"}, True),
+    (False, {"depth_gt"}, False),
+])
+def test_the_training_split_has_the_truth_at_t_only_where_the_model_reads_it(setting, inputs, expected):
+    dm = SyntheticDataModule(height=H, width=W, num_workers=0, num_train=2, num_val=1, num_test=1,
+                             train_ground_truth=setting)
+    assert dm.train_set.ground_truth is (setting is not False)  # without a trainer: the truth unless told not to
+    dm.adapt_to_model(_Reads(inputs))
+    assert dm.train_set.ground_truth is expected
+    assert ("depth_gt" in dm.train_set[0]) is expected and "depth_gt" in dm.val_set[0] and "depth_gt" in dm.test_set[0]
+    assert dm.train_set.augment and len(dm.train_set) == 2
+    dm.adapt_to_model(object())  # no training_inputs: the truth, under auto
+    assert dm.train_set.ground_truth is (setting is True or (setting == "auto"))
+    with pytest.raises(ValueError, match="train_ground_truth"):
+        SyntheticDataModule(train_ground_truth="yes")
+
+
+def test_a_term_that_needs_the_truth_at_t_is_told_how():
+    from selfsup_geo.losses import CompositeLoss
+
+    loss = CompositeLoss({"supervised_depth": {"weight": 1.0}})
+    with pytest.raises(KeyError, match=r"depth_gt.*data\.train_ground_truth=true"):
+        loss({"inv_depth": torch.ones(1, 1, 4, 4)})
+
+
+def test_the_module_says_what_its_training_step_reads():
+    """SelfSupGeoModule.training_inputs: the loss's inputs, or None where a subclass adds losses of its own."""
+    from selfsup_geo.config import compose
+    from selfsup_geo.lightning import SelfSupGeoModule
+
+    def model(loss, cls=SelfSupGeoModule):
+        cfg = compose(["paths.output_dir=/tmp/unused", f"loss={loss}"])
+        return instantiate(cfg.model, _target_=f"{cls.__module__}.{cls.__qualname__}", loss=instantiate(cfg.loss))
+
+    assert not model("full").training_inputs & {"depth_gt", "normals_gt"}
+    assert {"depth_gt", "normals_gt"} <= model("supervised").training_inputs
+    assert model("full", _ExtraPrior).training_inputs is None
+
+
 def test_sensor_noise_is_gaussian_with_its_std_keyed_and_independent_per_camera():
     """The noise is drawn as normal quantiles (``photometry.normal_quantiles``): a Gaussian of std noise_std (kurtosis 3),
     the same draw for the same (scene, frame, camera), independent between cameras and frames."""
@@ -359,3 +432,13 @@ def test_training_config_scores_the_test_split_without_its_loss(tmp_path):
     assert "image_prev" in with_loss.test_set[0]
     with pytest.raises(ValueError, match="test_loss"):
         SyntheticDataModule(test_loss="no")
+
+
+from selfsup_geo.lightning import SelfSupGeoModule  # noqa: E402
+
+
+class _ExtraPrior(SelfSupGeoModule):
+    """A subclass adding a loss of its own (which might read anything in the batch)."""
+
+    def extra_losses(self, inputs):
+        return {"extra": inputs["inv_depth"].mean() * 0}

@@ -39,6 +39,29 @@ def test_fast_dev_run_for_each_loss(loss, tiny_overrides):
     assert math.isfinite(metrics["val/abs_rel"])
 
 
+@pytest.mark.parametrize("loss, has_truth", [("full", False), ("supervised", True)])
+def test_training_batches_carry_the_truth_at_t_only_for_a_loss_that_reads_it(loss, has_truth, tiny_overrides):
+    """data.train_ground_truth=auto: the paper's terms train without depth_gt / normals_gt in the batch, the
+    supervised bound with them; validation has them either way."""
+    import lightning as L
+
+    seen = {}
+
+    class Keys(L.Callback):
+        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+            seen.setdefault("train", set(batch))
+
+        def on_validation_batch_start(self, trainer, pl_module, batch, batch_idx, dataloader_idx=0):
+            seen.setdefault("val", set(batch))
+
+    cfg = compose([f"loss={loss}", "debug=fast_dev_run", *tiny_overrides])
+    assert cfg.data.train_ground_truth == "auto"
+    train(cfg, extra_callbacks=[Keys()])
+    assert ({"depth_gt", "normals_gt"} <= seen["train"]) is has_truth
+    assert {"depth_gt", "normals_gt"} <= seen["val"]
+    assert "image_stereo" in seen["train"] and "K" in seen["train"]
+
+
 def test_main_job_writes_its_run_directory(tiny_overrides, tmp_path):
     cfg = compose(["trainer.max_steps=4", "trainer.val_check_interval=2", "callbacks.last_checkpoint.every_n_train_steps=2",
                    *tiny_overrides])

@@ -30,6 +30,11 @@ prev_stereo: false
 # evaluation, and 39% of a sample's bytes as float32 maps (cache, shared memory, device). false: left out, every other
 # tensor bit for bit the same. true to use them in a term or metric of your own.
 prev_ground_truth: false
+# The depth and normals at t in the training split (depth_gt, normals_gt): read in training only by the bounds and
+# the supervised terms, and 64% of a training sample's bytes. auto: delivered when the model's loss reads them
+# (SelfSupGeoModule.training_inputs; a subclass that adds losses of its own gets them), otherwise left out, every
+# other tensor bit for bit the same. true / false: always / never. Validation and test always have them.
+train_ground_truth: auto
 # The loss on the test split (test/loss and its terms): it needs every view of a sample, the test metrics only the left
 # image at t. false: the test split renders that one view (a third of its rendering, no loss pass), the metrics bit for
 # bit the same. true to log the test loss.

@@ -45,9 +45,18 @@ class SplitDataModule(L.LightningDataModule):
             non_negative_int("prefill_workers", prefill_workers, " or null (one per usable CPU)")
 
     def setup(self, stage: str) -> None:
-        """Lightning's hook at the start of every ``fit`` / ``validate`` / ``test``: the cache fill, if asked for."""
-        if self.prefill and self.trainer is not None:
+        """Lightning's hook at the start of every ``fit`` / ``validate`` / ``test``: the splits fitted to what the
+        model reads (:meth:`adapt_to_model`, before ``fit``), then the cache fill, if asked for."""
+        if self.trainer is None:
+            return
+        if stage == "fit":
+            self.adapt_to_model(self.trainer.lightning_module)
+        if self.prefill:
             self.prefill_cache(stage)
+
+    def adapt_to_model(self, model: L.LightningModule) -> None:
+        """Fit the training split to what ``model`` reads, before ``fit`` reads it: a subclass may leave out what the
+        model never looks at (``SyntheticDataModule``: the truth at t). Here: nothing."""
 
     def prefill_cache(self, stage: str) -> dict[str, FillReport]:
         """Render into the render cache what ``stage`` of the attached trainer will read, before it reads it.

@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 
 import torch
-from kornia.utils import create_meshgrid
+from kornia.geometry import create_meshgrid
 
 from ._checks import check_map, check_matrix
 from .memo import memoized

@@ -117,6 +117,18 @@ class SelfSupGeoModule(L.LightningModule):
         the layout the loss's per-component maths runs fastest on."""
         return run_channels_last(net, *images) if self.channels_last else net(*images)
 
+    @property
+    def training_inputs(self) -> set[str] | None:
+        """The batch keys (and prediction names) the training step reads: the loss's inputs; None (anything) where
+        a subclass overrides a method that could read more (``extra_losses``, ``compute_loss``, ``training_step``)
+        without overriding this. A datamodule leaves out what is not read (``train_ground_truth: auto``)."""
+        cls = type(self)
+        if cls.training_inputs is SelfSupGeoModule.training_inputs and any(
+                getattr(cls, name) is not getattr(SelfSupGeoModule, name)
+                for name in ("extra_losses", "compute_loss", "training_step")):
+            return None
+        return set(self.loss.required_inputs)
+
     # ---- extension points ------------------------------------------------------------------------------------
 
     def predict_geometry(self, batch: Mapping[str, torch.Tensor]) -> dict[str, list[torch.Tensor] | torch.Tensor]:

@@ -223,12 +223,14 @@ class CompositeLoss(nn.Module):
             missing = [k for k in self._inputs[name][0] if k not in inputs]
             if missing:
                 hint = "".join(
-                    f" (the synthetic world delivers the {what} of previous frames with data.{option}=true)"
+                    f" (the synthetic world delivers the {what} with data.{option}=true)"
                     for what, option, needed in (
-                        ("right images", "prev_stereo",
+                        ("right images of previous frames", "prev_stereo",
                          lambda k: k.startswith("image_prev") and k.endswith("_stereo")),
-                        ("depth and normals", "prev_ground_truth",
+                        ("depth and normals of previous frames", "prev_ground_truth",
                          lambda k: k.startswith(("depth_gt_prev", "normals_gt_prev"))),
+                        ("training split's depth and normals at t", "train_ground_truth",
+                         lambda k: k in ("depth_gt", "normals_gt")),
                     )
                     if any(needed(k) for k in missing)
                 )

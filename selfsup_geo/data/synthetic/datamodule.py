@@ -9,6 +9,8 @@ from ..collate import packed_collate
 from ..loading import SplitDataModule
 from .dataset import SyntheticStreetDataset
 
+GROUND_TRUTH_KEYS = frozenset({"depth_gt", "normals_gt"})
+
 
 class SyntheticDataModule(SplitDataModule):
     """Train / val / test splits of the synthetic street world (the default ``data`` of training).
@@ -23,7 +25,9 @@ class SyntheticDataModule(SplitDataModule):
     the paper reads them) renders the right images of the previous frames, ``prev_ground_truth`` (likewise) delivers
     the depth and normals of the previous frames. ``test_loss`` (True here, False in that config) gives the test split
     every view the loss needs; False renders only the view the test metrics read (``reference_only``), and the test
-    logs the metrics without ``test/loss*``. ``prefill`` (False here, on in that config) renders what each of the
+    logs the metrics without ``test/loss*``. ``train_ground_truth`` delivers the depth and normals at t in the
+    training split: True, False, or "auto" (the default): at the start of ``fit``, only if the attached model
+    reads them (:meth:`adapt_to_model`), and always when the datamodule is used without a trainer. ``prefill`` (False here, on in that config) renders what each of the
     trainer's stages will read into the cache first, in ``prefill_workers`` processes (None: one per usable CPU),
     with nothing else running (``SplitDataModule.prefill_cache``, ``data/prefill.py``); it needs ``cache_dir``. Batches are collated into one shared-memory buffer per dtype
     (``data/collate.py``).
@@ -58,6 +62,7 @@ class SyntheticDataModule(SplitDataModule):
         test_loss: bool = True,
         prefill: bool = False,
         prefill_workers: int | None = None,
+        train_ground_truth: bool | str = "auto",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -71,11 +76,30 @@ class SyntheticDataModule(SplitDataModule):
             "cache_codec": cache_codec, "plain_share": plain_share,
             "prev_stereo": prev_stereo, "prev_ground_truth": prev_ground_truth,
         }  # fmt: skip
+        if train_ground_truth not in (True, False, "auto"):
+            raise ValueError(f"train_ground_truth must be true, false or auto, got {train_ground_truth!r}")
+        self.train_ground_truth = train_ground_truth
+        self._train_options = {"augment": augment, "deliver_8bit": transfer_8bit, **common}
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
-        self.train_set = SyntheticStreetDataset("train", num_train, augment=augment, deliver_8bit=transfer_8bit,
-                                                **common)
+        self.train_set = self._training_split(train_ground_truth is not False)
         self.val_set = SyntheticStreetDataset("val", num_val, **common)
         if not isinstance(test_loss, bool):
             raise ValueError(f"test_loss must be true or false, got {test_loss!r}")
         # Without the test loss the test split needs, and renders, the reference view only (what the metrics read).
         self.test_set = SyntheticStreetDataset("test", num_test, reference_only=not test_loss, **common)
+
+    def adapt_to_model(self, model) -> None:
+        """With ``train_ground_truth: auto``, leave the truth at t out of the training split unless ``model`` reads
+        it: its ``training_inputs`` (the batch keys its training step may read; the loss's inputs for
+        :class:`~selfsup_geo.lightning.SelfSupGeoModule`) name ``depth_gt`` or ``normals_gt``. A model without
+        ``training_inputs`` gets the truth."""
+        if self.train_ground_truth != "auto":
+            return
+        inputs = getattr(model, "training_inputs", None)
+        wanted = inputs is None or bool(set(inputs) & GROUND_TRUTH_KEYS)
+        if wanted != self.train_set.ground_truth:
+            self.train_set = self._training_split(wanted)
+
+    def _training_split(self, ground_truth: bool) -> SyntheticStreetDataset:
+        return SyntheticStreetDataset("train", self.hparams.num_train, ground_truth=ground_truth,
+                                      **self._train_options)

@@ -76,6 +76,10 @@ class SyntheticStreetDataset(Dataset):
             ``normals_gt_prev`` and their ``_{j}`` twins). No loss term, metric or evaluation reads them, and as
             float32 maps they are 39% of a sample's bytes (in the cache, through shared memory, to the device);
             False leaves them out, everything else bit for bit the same. True (default) delivers them.
+        ground_truth: deliver the depth and normals at t (``depth_gt``, ``normals_gt``). The paper's six terms do
+            not read them in training (only the bounds and supervised terms do), and they are 64% of a training
+            sample's bytes; False leaves them out, everything else bit for bit the same (the datamodule's
+            ``train_ground_truth: auto`` does so when the model's loss does not read them). True (default).
         reference_only: deliver only what the metrics read: the left image at t and its truth (``image``,
             ``depth_gt``, ``normals_gt``, ``K``, ``T_stereo``, and with moving cars ``moving_mask``, ``moving_id``,
             ``scene_flow``), one view rendered instead of three or four; bit for bit the full sample's tensors.
@@ -90,7 +94,8 @@ class SyntheticStreetDataset(Dataset):
         image, image_stereo, image_prev, image_prev_stereo (3,H,W) in [0,1]: left/right at t and t-1 (the last
         only with ``prev_stereo``);
         K (3,3); T_stereo (4,4) T_left_to_right; pose_gt (4,4) T_t_to_prev;
-        depth_gt (1,H,W) z-depth, 0 = sky; normals_gt (3,H,W) unit, camera frame, facing the camera, 0 = sky;
+        depth_gt (1,H,W) z-depth, 0 = sky; normals_gt (3,H,W) unit, camera frame, facing the camera, 0 = sky (with
+        ``ground_truth``);
         depth_gt_prev (1,H,W), normals_gt_prev (3,H,W): the same at t-1 (in camera t-1; with ``prev_ground_truth``);
         for j = 2..num_prev_frames: image_prev_{j}, image_prev_{j}_stereo (with ``prev_stereo``), pose_gt_{j}
         (T_t_to_(t-j)), depth_gt_prev_{j}, normals_gt_prev_{j} (with ``prev_ground_truth``);
@@ -119,6 +124,7 @@ class SyntheticStreetDataset(Dataset):
         prev_stereo: bool = True,
         prev_ground_truth: bool = True,
         reference_only: bool = False,
+        ground_truth: bool = True,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -133,6 +139,10 @@ class SyntheticStreetDataset(Dataset):
         self.prev_stereo = true_or_false("prev_stereo", prev_stereo)
         self.prev_ground_truth = true_or_false("prev_ground_truth", prev_ground_truth)
         self.reference_only = true_or_false("reference_only", reference_only)
+        self.ground_truth = true_or_false("ground_truth", ground_truth)
+        if self.reference_only and not self.ground_truth:
+            raise ValueError("reference_only=True delivers what the metrics read, the truth at t among it: "
+                             "it needs ground_truth=True")
         self.noise_std = non_negative("noise_std", noise_std)
         self._noise_table = None  # noise_std times the normal quantiles, made when first needed
         self.exposure_jitter = non_negative("exposure_jitter", exposure_jitter)
@@ -154,6 +164,7 @@ class SyntheticStreetDataset(Dataset):
             **({} if self.prev_stereo else {"prev_stereo": False}),
             **({} if self.prev_ground_truth else {"prev_ground_truth": False}),
             **({"reference_only": True} if self.reference_only else {}),
+            **({} if self.ground_truth else {"ground_truth": False}),
         }  # fmt: skip
         self.cache_codec = check_codec(cache_codec)
         self.cache_key = cache_key(self.split, self.height, self.width, options, CODE_VERSION, self.cache_codec)
@@ -237,7 +248,7 @@ class SyntheticStreetDataset(Dataset):
             for cam, view in views:
                 image = self._sensor(view.image.transpose(2, 0, 1), key, frame, cam)  # (3,H,W), contiguous
                 arrays["image" + suffix + ("_stereo" if cam else "")] = to_8bit(image)
-            if j == 0 or self.prev_ground_truth:
+            if self._delivers_truth(j):
                 arrays["depth_gt" + suffix] = _float32(left.depth[None])
                 arrays["normals_gt" + suffix] = _float32(left.normals.transpose(2, 0, 1))
             if j >= 1:
@@ -256,7 +267,7 @@ class SyntheticStreetDataset(Dataset):
             layout["image" + suffix] = ((H, W, 3), "uint8")
             if (j == 0 or self.prev_stereo) and not self.reference_only:
                 layout["image" + suffix + "_stereo"] = ((H, W, 3), "uint8")
-            if j == 0 or self.prev_ground_truth:
+            if self._delivers_truth(j):
                 layout["depth_gt" + suffix] = ((1, H, W), "float32")
                 layout["normals_gt" + suffix] = ((3, H, W), "float32")
             if j >= 1:
@@ -264,6 +275,10 @@ class SyntheticStreetDataset(Dataset):
             if j == 0 and self.moving_cars > 0:
                 layout["moving_id"], layout["scene_flow"] = ((H, W), "uint8"), ((3, H, W), "float32")
         return layout
+
+    def _delivers_truth(self, j: int) -> bool:
+        """Whether the sample holds the depth and normals of frame t-j."""
+        return self.ground_truth if j == 0 else self.prev_ground_truth
 
     def _check(self, index: int) -> int:
         if not 0 <= index < self.num_samples:
