@@ -44,9 +44,10 @@ pin_memory: null        # null: pin when CUDA is available
 # job and worker; bit for bit the same tensors. Size: see cache_codec below.
 # The directory is $SELFSUP_GEO_CACHE if set (empty: no cache), else ~/.cache/selfsup_geo/render; null: no cache.
 cache_dir: ${oc.env:SELFSUP_GEO_CACHE,'~/.cache/selfsup_geo/render'}
-# How an entry is stored: raw (the arrays' bytes: 1.33 MB per sample at 128x416 with the options above, 2.7 GB per
-# 2000 training samples; nothing to decode; with 8-bit transfer and packed batches a training batch's data is 1.1% of
-# the step's CPU) or compressed (PNG images, zlib floats: 0.43 MB, 0.87 GB per 2000; 3% of the step with float images).
+# How an entry is stored: raw (the arrays' bytes: 0.48 MB per training sample at 128x416 with the options above, 0.96 GB
+# per 2000; 1.33 MB with the truth at t, as validation and test have it; nothing to decode; with 8-bit transfer and
+# packed batches a training batch's data is about 1% of the step's CPU) or compressed (PNG images, zlib floats: 0.29 MB,
+# 0.57 GB per 2000 training samples; 0.44 MB with the truth; about 1.5x the CPU per read).
 # Each codec has its own entries, so switching re-renders once.
 cache_codec: raw
 # The training split's images leave the workers as 8-bit bytes with their colour map, and the datamodule's

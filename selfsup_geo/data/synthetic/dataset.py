@@ -65,9 +65,9 @@ class SyntheticStreetDataset(Dataset):
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
         cache_codec: how the cache stores a sample: "raw" (the bytes as they are, 2.19 MB at 128x416 with this class's
-            defaults, 1.33 MB without the right image and the truth at t-1, read without decoding) or "compressed"
-            (PNG and zlib, 0.58 / 0.43 MB, about 1.5x the CPU per read; ``cache.py``). Each codec has
-            its own entries.
+            defaults, 1.33 MB without the right image and the truth at t-1, 0.48 MB without the truth at t either,
+            read without decoding) or "compressed" (PNG and zlib, 0.58 / 0.44 / 0.29 MB, about 1.5x the CPU per
+            read; ``cache.py``). Each codec has its own entries.
         prev_stereo: render the right images of the previous frames (``image_prev_stereo``, ``image_prev_{j}_stereo``).
             The paper's training instance has them, but none of its six terms reads them (L_P warps I_R^t and
             I_L^{t-1} into I_L^t), so leaving them out saves a quarter of a sample's rendering and of its image
