@@ -230,6 +230,33 @@ def test_datamodule_batches_and_hydra_config(info):
         instantiate(compose(["data=kitti_eigen"]).data)  # root: ??? must be set
 
 
+class _Reads:
+    def __init__(self, training_inputs):
+        self.training_inputs = training_inputs
+
+
+def test_the_training_split_loads_the_velodyne_depth_only_for_a_model_that_reads_it(info):
+    cfg = compose([f"paths.output_dir={info.root}/out", "data=kitti_eigen", f"data.root={info.root}",
+                   f"data.height={NET[0]}", f"data.width={NET[1]}", "data.batch_size=2", "data.num_workers=0",
+                   "data.flip=false"])  # fmt: skip
+    assert cfg.data.train_ground_truth == "auto"
+    dm = instantiate(cfg.data)
+    assert "depth_gt" not in dm.train_set[0]  # without a trainer: as before, no scan decoded
+    for inputs in ({"image", "inv_depth"}, None):
+        dm.adapt_to_model(_Reads(inputs))
+        assert "depth_gt" not in dm.train_set[0]
+    dm.adapt_to_model(_Reads({"image", "inv_depth", "depth_gt"}))
+    sample = dm.train_set[0]
+    assert sample["depth_gt"].shape == (1, *NET) and (sample["depth_gt"] > 0).any()
+    assert dm.train_set.split_file == info.splits["eigen_zhou_train"] and dm.train_set.augment
+    reference = KittiRawDataset(info.root, dm.train_set.split_file, *NET, load_depth_gt=True, prev_stereo=False)[0]
+    assert torch.equal(sample["depth_gt"], reference["depth_gt"])
+    fixed = instantiate(cfg.data, train_ground_truth=True)
+    assert "depth_gt" in fixed.train_set[0]
+    with pytest.raises(Exception, match="train_ground_truth must be true, false or auto, got 'sometimes'"):
+        instantiate(cfg.data, train_ground_truth="sometimes")  # hydra wraps the ValueError
+
+
 @pytest.mark.slow
 def test_a_short_training_on_kitti_logs_depth_metrics(info, tmp_path):
     overrides = [f"paths.output_dir={tmp_path}", "data=kitti_eigen", f"data.root={info.root}",

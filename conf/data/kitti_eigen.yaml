@@ -16,3 +16,6 @@ on_bad_file: error       # error | skip: a missing/corrupt file stops with its p
 seed: 0                  # shuffling order of the training split
 pin_memory: null         # null: pin when CUDA is available
 prev_stereo: false       # the other camera at t-1 (image_prev_stereo): read by no term of the paper; true to load it
+# The velodyne depth of the training frames (depth_gt): read in training only by the supervised depth term (a bound);
+# auto: loaded when the model's loss reads it, otherwise not decoded. true / false: always / never.
+train_ground_truth: auto

@@ -223,14 +223,14 @@ class CompositeLoss(nn.Module):
             missing = [k for k in self._inputs[name][0] if k not in inputs]
             if missing:
                 hint = "".join(
-                    f" (the synthetic world delivers the {what} with data.{option}=true)"
+                    f" (data.{option}=true delivers the {what})"
                     for what, option, needed in (
                         ("right images of previous frames", "prev_stereo",
                          lambda k: k.startswith("image_prev") and k.endswith("_stereo")),
-                        ("depth and normals of previous frames", "prev_ground_truth",
+                        ("synthetic world's depth and normals of previous frames", "prev_ground_truth",
                          lambda k: k.startswith(("depth_gt_prev", "normals_gt_prev"))),
-                        ("training split's depth and normals at t", "train_ground_truth",
-                         lambda k: k in ("depth_gt", "normals_gt")),
+                        ("training split's depth and normals at t; KITTI's: its velodyne depth",
+                         "train_ground_truth", lambda k: k in ("depth_gt", "normals_gt")),
                     )
                     if any(needed(k) for k in missing)
                 )

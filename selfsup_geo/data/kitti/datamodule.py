@@ -30,6 +30,9 @@ class KittiDataModule(SplitDataModule):
         num_workers: > 0 uses persistent workers; pin_memory None = whether CUDA is available.
         prev_stereo: training and validation samples also have ``image_prev_stereo``, the other camera at t-1 (read
             by no term of the paper; conf/data/kitti_eigen.yaml: false).
+        train_ground_truth: training samples also have ``depth_gt``, the velodyne depth of frame t: True, False, or
+            "auto" (default): at the start of ``fit``, only if the attached model reads it (:meth:`adapt_to_model`;
+            ``loss=supervised``'s depth term does, the paper's terms do not); without a trainer, not.
 
     Training samples have both stereo pairs (the second without its other camera unless ``prev_stereo``);
     validation samples too, plus ``depth_gt`` (so the module's losses and
@@ -55,6 +58,7 @@ class KittiDataModule(SplitDataModule):
         seed: int = 0,
         pin_memory: bool | None = None,
         prev_stereo: bool = True,
+        train_ground_truth: bool | str = "auto",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -63,12 +67,31 @@ class KittiDataModule(SplitDataModule):
         self._init_loading(batch_size, num_workers, seed, pin_memory)
         common = {"height": height, "width": width, "on_bad_file": on_bad_file, "prev_stereo": prev_stereo}
         # Built eagerly (nothing is decoded until indexed) so a bad root, split or calibration fails here.
-        train_common = {**common, "on_bad_file": "replace" if on_bad_file == "skip" else on_bad_file}
-        self.train_set = KittiRawDataset(root, _split_path(split_dir, train_split), augment=augment, flip=flip,
-                                         **train_common)  # fmt: skip
+        if train_ground_truth not in (True, False, "auto"):
+            raise ValueError(f"train_ground_truth must be true, false or auto, got {train_ground_truth!r}")
+        self.train_ground_truth = train_ground_truth
+        self._train_args = (root, _split_path(split_dir, train_split))
+        self._train_options = {**common, "augment": augment, "flip": flip,
+                               "on_bad_file": "replace" if on_bad_file == "skip" else on_bad_file}
+        self.train_set = self._training_split(train_ground_truth is True)
         self.val_set = KittiRawDataset(root, _split_path(split_dir, val_split), load_depth_gt=True, **common)
         self.test_set = (
             self.val_set if test_split is None else
             KittiRawDataset(root, _split_path(split_dir, test_split), with_stereo=False, with_prev=False,
                             load_depth_gt=True, **common)
         )  # fmt: skip
+
+    def adapt_to_model(self, model) -> None:
+        """With ``train_ground_truth: auto``, load the training split's velodyne depth only if ``model`` says it
+        reads ``depth_gt`` in training (its ``training_inputs``). Unlike the synthetic world's truth, which is
+        rendered anyway, a scan costs a decode and a projection per sample, and KITTI's training batches never had
+        it: a model that cannot tell (``training_inputs`` None or missing) does not get it."""
+        if self.train_ground_truth != "auto":
+            return
+        inputs = getattr(model, "training_inputs", None)
+        wanted = inputs is not None and "depth_gt" in inputs
+        if wanted != self.train_set.load_depth_gt:
+            self.train_set = self._training_split(wanted)
+
+    def _training_split(self, load_depth_gt: bool) -> KittiRawDataset:
+        return KittiRawDataset(*self._train_args, load_depth_gt=load_depth_gt, **self._train_options)
