@@ -142,8 +142,10 @@ class CompositeLoss(nn.Module):
         four for the 4-level loss pyramid) while gradients are on; with them off (validation, test) the terms
         run eagerly. The first call at each input signature runs the compiled forward and backward once on
         copies of the inputs, so that a compiler failure (the backward is compiled at its first use) shows up
-        there: the loss then warns once and runs eagerly from then on. Off by default (compiling takes minutes
-        on a CPU); from a config, ``+loss.compile=true``. docs/benchmarks.md, "torch.compile of the loss".
+        there: the loss then warns once and runs eagerly from then on. Off by default: compiling takes minutes
+        on a CPU, and the compiled graphs of the plain formulas are slower there than the eager loss with its
+        written-out gradients (1.55x at 128x416, 2026-12-25); from a config, ``+loss.compile=true``.
+        docs/benchmarks.md, "torch.compile of the loss".
     """
 
     def __init__(self, terms: Mapping[str, Mapping[str, Any]] | list, compile: bool = False):
