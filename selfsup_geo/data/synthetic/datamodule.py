@@ -27,10 +27,11 @@ class SyntheticDataModule(SplitDataModule):
     every view the loss needs; False renders only the view the test metrics read (``reference_only``), and the test
     logs the metrics without ``test/loss*``. ``train_ground_truth`` delivers the depth and normals at t in the
     training split: True, False, or "auto" (the default): at the start of ``fit``, only if the attached model
-    reads them (:meth:`adapt_to_model`), and always when the datamodule is used without a trainer. ``prefill`` (False here, on in that config) renders what each of the
-    trainer's stages will read into the cache first, in ``prefill_workers`` processes (None: one per usable CPU),
-    with nothing else running (``SplitDataModule.prefill_cache``, ``data/prefill.py``); it needs ``cache_dir``. Batches are collated into one shared-memory buffer per dtype
-    (``data/collate.py``).
+    reads them (:meth:`adapt_to_model`), and always when the datamodule is used without a trainer. ``prefill``
+    (False here, on in that config) renders what each of the trainer's stages will read into the cache first, in
+    ``prefill_workers`` processes (None: one per usable CPU), with nothing else running
+    (``SplitDataModule.prefill_cache``, ``data/prefill.py``); it needs ``cache_dir``. Batches are collated into one
+    shared-memory buffer per dtype (``data/collate.py``).
     """
 
     collate_fn = staticmethod(packed_collate)
