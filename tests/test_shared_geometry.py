@@ -183,7 +183,9 @@ def test_area_resize_equals_area_interpolation(size, target):
     x = torch.rand(2, 3, *size, dtype=torch.float64, requires_grad=True)
     torch.testing.assert_close(_area_resize(x, target), F.interpolate(x, size=target, mode="area"), rtol=0, atol=1e-14)
     assert _area_resize(x, target).data_ptr() != x.data_ptr()  # a new tensor even at the same size
-    assert torch.autograd.gradcheck(lambda t: _area_resize(t, target), (x,))
+    # fast mode (a random direction's derivative, numeric against analytic): the full Jacobian of the identity
+    # case alone is 9216 x 9216 and took 22 s
+    assert torch.autograd.gradcheck(lambda t: _area_resize(t, target), (x,), fast_mode=True)
 
 
 @pytest.mark.parametrize("size", [(32, 48), (30, 46)])
