@@ -17,11 +17,10 @@ import torch
 from torch import nn
 
 from ..data.images import finish_images
-from ..eval import compute_depth_metrics, compute_normal_metrics
-from ..eval.regions import region_metrics
-from ..geometry import inv_depth_to_depth, normals_from_depth
+from ..geometry import inv_depth_to_depth
 from ..geometry.memo import shared_geometry
 from ..losses import CompositeLoss, CompositeOutput
+from .batch_metrics import batch_geometry_metrics
 from .layout import nets_to_channels_last, run_channels_last
 from .pyramid import _area_resize, _batch_at, _finest, _level_size, _pyramid, _require  # noqa: F401 - importable here
 
@@ -248,31 +247,8 @@ class SelfSupGeoModule(L.LightningModule):
                 where the batch has ``moving_mask``.
         """
         pred = self._full_resolution(batch["image"], predictions)
-        depth = pred["depth"].float().clamp(self.min_depth, self.max_depth)
-        gt = batch["depth_gt"].float()
-        valid = (gt > self.min_depth) & (gt < self.max_depth)
-        per_image: list[dict[str, float]] = []
-        for b in range(gt.shape[0]):
-            m = compute_depth_metrics(gt[b][valid[b]], depth[b][valid[b]]) if valid[b].any() else {}
-            per_image.append(dict(m))
-        if "normals_gt" in batch:
-            K = batch["K"].to(depth.dtype)
-            sources = {"normals_from_depth": normals_from_depth(depth, K)}
-            if self.normal_net is not None and self.uses_normals:
-                sources["normals_net"] = pred["normals"].float()
-            for name, normals in sources.items():
-                for b in range(gt.shape[0]):
-                    if valid[b].any():
-                        m = compute_normal_metrics(batch["normals_gt"][b], normals[b], valid[b, 0])
-                        per_image[b].update({f"{name}_{k}": v for k, v in m.items()})
-            if by_region:
-                for b, metrics in enumerate(per_image):
-                    moving = batch["moving_mask"][b:b + 1] if "moving_mask" in batch else None
-                    metrics.update(region_metrics(batch["image"][b:b + 1], batch["normals_gt"][b:b + 1], gt[b:b + 1],
-                                                   depth[b:b + 1], valid[b:b + 1], {k: v[b:b + 1] for k, v in
-                                                                                     sources.items()}, moving))
-        keys = sorted({k for d in per_image for k in d})
-        return {k: sum(d[k] for d in per_image if k in d) / max(1, sum(k in d for d in per_image)) for k in keys}
+        normals_net = pred["normals"] if self.normal_net is not None and self.uses_normals else None
+        return batch_geometry_metrics(batch, pred["depth"], normals_net, self.min_depth, self.max_depth, by_region)
 
     def _full_resolution(self, image: torch.Tensor, predictions: Mapping[str, Any] | None) -> dict[str, torch.Tensor]:
         """``self(image)``, taken from ``predictions`` where they hold it at the image's size."""

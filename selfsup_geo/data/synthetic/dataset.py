@@ -25,9 +25,9 @@ from torch.utils.data import Dataset
 
 from ...geometry import stereo_transform
 from ..checks import non_negative, non_negative_int, positive_int, true_or_false
-from ..images import COLOUR_MATRIX, COLOUR_OFFSET, apply_colour_map
 from .cache import RenderCache, cache_key, check_codec, code_version
 from .camera import BASELINE, kitti_intrinsics
+from .delivery import sample_tensors
 from .photometry import colour_map, expose, normal_quantiles, to_8bit
 from .plain import check_plain_share
 from .traffic import check_moving_cars, scene_flow
@@ -64,22 +64,17 @@ class SyntheticStreetDataset(Dataset):
         cache_dir: directory of the render cache (``RenderCache``; ``~`` expanded), or None / "" for none. A sample
             is rendered once, stored under a key of every option above but ``augment`` (applied after the cache)
             and of the renderer's code version, and read back afterwards: the same tensors, several times faster.
-        cache_codec: how the cache stores a sample: "raw" (the bytes as they are, 2.19 MB at 128x416 with this class's
-            defaults, 1.33 MB without the right image and the truth at t-1, 0.48 MB without the truth at t either,
-            read without decoding) or "compressed" (PNG and zlib, 0.58 / 0.44 / 0.29 MB, about 1.5x the CPU per
-            read; ``cache.py``). Each codec has its own entries.
-        prev_stereo: render the right images of the previous frames (``image_prev_stereo``, ``image_prev_{j}_stereo``).
-            The paper's training instance has them, but none of its six terms reads them (L_P warps I_R^t and
-            I_L^{t-1} into I_L^t), so leaving them out saves a quarter of a sample's rendering and of its image
-            bytes; everything else in the sample is the same, bit for bit. True (default) renders them.
+        cache_codec: how the cache stores a sample: "raw" (the bytes as they are, read without decoding) or
+            "compressed" (PNG and zlib, about 1.5x the CPU per read; ``cache.py``); sizes in docs/data.md, "Render
+            cache". Each codec has its own entries.
+        prev_stereo: render the right images of the previous frames (``image_prev_stereo``, ``image_prev_{j}_stereo``),
+            which none of the paper's six terms reads (L_P warps I_R^t and I_L^{t-1}). True (default).
         prev_ground_truth: deliver the depth and normals of the previous frames (``depth_gt_prev``,
-            ``normals_gt_prev`` and their ``_{j}`` twins). No loss term, metric or evaluation reads them, and as
-            float32 maps they are 39% of a sample's bytes (in the cache, through shared memory, to the device);
-            False leaves them out, everything else bit for bit the same. True (default) delivers them.
-        ground_truth: deliver the depth and normals at t (``depth_gt``, ``normals_gt``). The paper's six terms do
-            not read them in training (only the bounds and supervised terms do), and they are 64% of a training
-            sample's bytes; False leaves them out, everything else bit for bit the same (the datamodule's
-            ``train_ground_truth: auto`` does so when the model's loss does not read them). True (default).
+            ``normals_gt_prev`` and their ``_{j}`` twins), which no loss term, metric or evaluation reads. True (default).
+        ground_truth: deliver the depth and normals at t (``depth_gt``, ``normals_gt``), which in training only the
+            bounds and supervised terms read (the datamodule's ``train_ground_truth: auto``). True (default).
+            For these three, False leaves the keys out (and their rendering or bytes), every other tensor bit for
+            bit the same (docs/data.md, "Data module and configuration").
         reference_only: deliver only what the metrics read: the left image at t and its truth (``image``,
             ``depth_gt``, ``normals_gt``, ``K``, ``T_stereo``, and with moving cars ``moving_mask``, ``moving_id``,
             ``scene_flow``), one view rendered instead of three or four; bit for bit the full sample's tensors.
@@ -195,25 +190,7 @@ class SyntheticStreetDataset(Dataset):
         index = self._check(index)
         arrays = self.render(index) if self.cache is None else self.cache.get(index, self.render)
         colour = self.colour_map(index) if self.augment else None
-        sample: dict[str, torch.Tensor] = {"K": _tensor(self.K), "T_stereo": _tensor(self.T_stereo)}
-        for name, array in arrays.items():
-            if name == "moving_id":  # (H,W) uint8: 0 static, k the k-th moving car
-                sample["moving_mask"] = torch.from_numpy(array[None] > 0)
-                sample[name] = torch.from_numpy(array[None].astype(np.int64))
-            elif array.dtype == np.uint8 and self.deliver_8bit:  # (H,W,3) -> (3,H,W) view; collation copies it
-                sample[name] = torch.from_numpy(array).permute(2, 0, 1)
-            elif array.dtype == np.uint8:  # an 8-bit (H,W,3) image -> float (3,H,W) in [0,1], augmented
-                image = array.transpose(2, 0, 1).astype(np.float32, order="C")
-                image /= np.float32(255)  # k / 255, correctly rounded
-                image = torch.from_numpy(image)
-                if colour is not None:  # the same arithmetic as finish_images, bit for bit on any CPU
-                    image = apply_colour_map(image, *(torch.from_numpy(c) for c in colour))
-                sample[name] = image
-            else:
-                sample[name] = _tensor(array)
-        if colour is not None and self.deliver_8bit:
-            sample[COLOUR_MATRIX], sample[COLOUR_OFFSET] = (torch.from_numpy(c) for c in colour)
-        return sample
+        return sample_tensors(arrays, self.K, self.T_stereo, colour, self.deliver_8bit)
 
     def missing_from_cache(self, indices: Iterable[int]) -> list[int]:
         """Those of ``indices`` (checked) that have no entry in the render cache, in order; all of them without a
@@ -307,7 +284,3 @@ def _suffix(j: int) -> str:
 
 def _float32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, np.float32)
-
-
-def _tensor(a: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(a, np.float32))
