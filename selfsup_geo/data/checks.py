@@ -30,3 +30,9 @@ def true_or_false(name: str, value) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be true or false, got {value!r}")
     return bool(value)
+
+
+def true_false_or_auto(name: str, value) -> bool | str:
+    if value != "auto" and not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true, false or auto, got {value!r}")
+    return value if value == "auto" else bool(value)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..checks import true_false_or_auto
 from ..loading import SplitDataModule
 from .raw import KittiRawDataset, collate_skip_bad
 
@@ -67,13 +68,11 @@ class KittiDataModule(SplitDataModule):
         self._init_loading(batch_size, num_workers, seed, pin_memory)
         common = {"height": height, "width": width, "on_bad_file": on_bad_file, "prev_stereo": prev_stereo}
         # Built eagerly (nothing is decoded until indexed) so a bad root, split or calibration fails here.
-        if train_ground_truth not in (True, False, "auto"):
-            raise ValueError(f"train_ground_truth must be true, false or auto, got {train_ground_truth!r}")
-        self.train_ground_truth = train_ground_truth
+        self.train_ground_truth = true_false_or_auto("train_ground_truth", train_ground_truth)
         self._train_args = (root, _split_path(split_dir, train_split))
         self._train_options = {**common, "augment": augment, "flip": flip,
                                "on_bad_file": "replace" if on_bad_file == "skip" else on_bad_file}
-        self.train_set = self._training_split(train_ground_truth is True)
+        self.train_set = self._training_split(self.train_ground_truth is True)
         self.val_set = KittiRawDataset(root, _split_path(split_dir, val_split), load_depth_gt=True, **common)
         self.test_set = (
             self.val_set if test_split is None else

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from ..checks import positive_int
+from ..checks import positive_int, true_false_or_auto
 from ..collate import packed_collate
 from ..loading import SplitDataModule
 from .dataset import SyntheticStreetDataset
@@ -77,12 +77,10 @@ class SyntheticDataModule(SplitDataModule):
             "cache_codec": cache_codec, "plain_share": plain_share,
             "prev_stereo": prev_stereo, "prev_ground_truth": prev_ground_truth,
         }  # fmt: skip
-        if train_ground_truth not in (True, False, "auto"):
-            raise ValueError(f"train_ground_truth must be true, false or auto, got {train_ground_truth!r}")
-        self.train_ground_truth = train_ground_truth
+        self.train_ground_truth = true_false_or_auto("train_ground_truth", train_ground_truth)
         self._train_options = {"augment": augment, "deliver_8bit": transfer_8bit, **common}
         # Built eagerly (cheap: nothing is rendered until indexed) so bad arguments fail at construction.
-        self.train_set = self._training_split(train_ground_truth is not False)
+        self.train_set = self._training_split(self.train_ground_truth is not False)
         self.val_set = SyntheticStreetDataset("val", num_val, **common)
         if not isinstance(test_loss, bool):
             raise ValueError(f"test_loss must be true or false, got {test_loss!r}")
