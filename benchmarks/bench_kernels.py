@@ -13,7 +13,11 @@ checking that both give the same values:
 - the batch pyramid of the loss (3 coarser levels of the 3 images): pooling each level from the one before vs
   area interpolation of the full-size images;
 - the module's 4-level loss, forward + backward on detached predictions: terms sharing their geometry in one
-  ``shared_geometry`` scope vs each term computing its own.
+  ``shared_geometry`` scope vs each term computing its own;
+- the numba kernels (``selfsup_geo.kernels``) against the torch formulation: the normals from depth, forward +
+  backward, and the same 4-level loss with ``kernels`` numba vs torch.
+
+The torch-only comparisons run with the torch backend (what they measured before the numba kernels).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from bench_loss import make_inputs
 from bench_step import detached
 from reference_loss import _mean_cross_product_normals
 
+from selfsup_geo import kernels
 from selfsup_geo.config import compose
 from selfsup_geo.data import finish_images
 from selfsup_geo.geometry import backproject, normals_from_depth
@@ -89,6 +94,7 @@ def main() -> None:
 
     depth = (1.0 / (inputs["inv_depth"].detach() + 1e-4)).requires_grad_()
     K = inputs["K"]
+    kernels.set_backend("torch")
     diff = (normals_from_depth(depth, K) - _mean_cross_product_normals(depth, K)).abs().max().item()
     report("normals from depth, fwd+bwd", interleaved({
         "components": lambda: normals_from_depth(depth, K).sum().backward(),
@@ -145,6 +151,29 @@ def main() -> None:
     diff = abs(loss(True) - loss(False))
     report("4-level loss (conf/loss/full.yaml), fwd+bwd", interleaved({
         "shared geometry": lambda: loss(True), "each term its own": lambda: loss(False),
+    }, args.repeats), f"total differs by {diff:.1e}")
+    if not kernels.numba_available():
+        print("numba is not installed: no kernel comparison")
+        return
+
+    def on(backend, fn):
+        def run():
+            with kernels.use_backend(backend):
+                return fn()
+        return run
+
+    def normals_step():
+        normals_from_depth(depth, K).sum().backward()
+
+    with kernels.use_backend("numba"):
+        numba_normals = normals_from_depth(depth, K)
+    diff = (numba_normals - normals_from_depth(depth, K)).abs().max().item()
+    report("normals from depth, fwd+bwd", interleaved({
+        "numba kernels": on("numba", normals_step), "torch (written-out gradient)": on("torch", normals_step),
+    }, args.repeats), f"max difference {diff:.1e}")
+    diff = abs(on("numba", lambda: loss(True))() - loss(True))
+    report("4-level loss (conf/loss/full.yaml), fwd+bwd", interleaved({
+        "kernels=numba": on("numba", lambda: loss(True)), "kernels=torch": on("torch", lambda: loss(True)),
     }, args.repeats), f"total differs by {diff:.1e}")
 
 

@@ -61,7 +61,7 @@ def main() -> None:
         ax.set_title(f"{size}, batch 4, 2 threads")
         ax.set_xlabel("process, in the order run (old and new alternate)")
         ax.set_ylabel("%")
-        ax.set_ylim(0, 18)
+        ax.set_ylim(0, max(18, 2 + max(r["loss_alone_per_step_pct"] for r in in_size)))
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)

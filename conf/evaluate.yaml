@@ -17,6 +17,7 @@ batch_size: 4
 num_workers: 0           # DataLoader workers for the depth task
 progress: true           # rich progress bars
 keep_freed_memory: true  # glibc keeps freed memory for the next batch (as training; selfsup_geo/allocator.py)
+kernels: auto            # numba CPU kernels where numba imports, else torch (as training; selfsup_geo/kernels)
 median_scaling: false    # depth: per-image median scaling (off for the paper: stereo training gives metric depth)
 
 data:

@@ -19,6 +19,7 @@ batch_size: 4
 device: auto        # auto (CUDA when available), cpu, cuda, cuda:N
 progress: true      # rich progress bar
 keep_freed_memory: true   # glibc keeps freed memory for the next batch (as training; selfsup_geo/allocator.py)
+kernels: auto             # numba CPU kernels where numba imports, else torch (as training; selfsup_geo/kernels)
 save:
   npy: true         # <name>_depth.npy (H, W) metres and <name>_normals.npy (H, W, 3), float32, input size
   depth_png: true   # <name>_depth.png, coloured by inverse depth, with a colour bar in metres

@@ -15,6 +15,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationToMissingValueError, MissingMandatoryValue
 
+from . import kernels
 from .allocator import keep_freed_memory
 from .checkpoint import CheckpointError, load_module
 from .config import CONFIG_DIR
@@ -69,6 +70,10 @@ def evaluate(cfg: DictConfig) -> dict:
     check_config(cfg)
     if cfg.get("keep_freed_memory", True):
         keep_freed_memory()  # each batch's maps reuse the last one's memory (selfsup_geo/allocator.py)
+    try:
+        kernels.configure(cfg.get("kernels", "auto"))  # numba or torch for the CPU kernels (selfsup_geo/kernels)
+    except (ValueError, RuntimeError) as err:
+        raise EvaluationInputError(str(err)) from None
     device = resolve_device(str(cfg.device))
     module, run_cfg = load_module(cfg.ckpt_path, device=device)
     size = network_size(cfg, run_cfg)

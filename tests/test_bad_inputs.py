@@ -188,6 +188,15 @@ def test_bad_checkpoint_interval(tmp_path):
            "checkpoint_every_n_steps must be a positive integer", "got 0")
 
 
+def test_unknown_kernel_backend(tmp_path):
+    from selfsup_geo import kernels
+
+    before = kernels.backend()
+    _fails(compose([f"paths.output_dir={tmp_path}", *SYNTHETIC, "kernels=fast"]), ConfigError,
+           "unknown kernel backend 'fast'", "auto, torch, numba")
+    assert kernels.backend() == before
+
+
 def test_output_folder_that_cannot_be_created(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import torch
 from torch.autograd.function import once_differentiable
 
+from .. import kernels
 from ._checks import check_map, check_matrix
 from .camera import backproject
 
@@ -108,10 +109,23 @@ class _MeanCrossNormals(torch.autograd.Function):
     the two pixels it subtracts. The border differences are constants, so what reaches them is dropped: the
     exact gradient of :func:`neighbour_differences`' formulation, without its graph of some 400 elementwise
     nodes (forward + backward 1.4x faster at 128x416 on the CPU, docs/benchmarks.md).
+
+    On CPU float tensors the numba kernels of :mod:`selfsup_geo.kernels.normals` compute the same in one pass per
+    pixel (:mod:`selfsup_geo.kernels` chooses); they save only the points and recompute the rest backward.
     """
 
     @staticmethod
     def forward(ctx, points: torch.Tensor, eps: float) -> torch.Tensor:
+        ctx.eps = eps
+        ctx.numba = kernels.use_numba(points)
+        if ctx.numba:
+            from ..kernels.normals import mean_cross_forward
+
+            normals = torch.empty_like(points)
+            with kernels.launch():
+                mean_cross_forward(points.detach().numpy(), eps, normals.numpy())
+            ctx.save_for_backward(points)
+            return normals
         X, Y, Z = points.unbind(1)
         per_axis = [_border_zero_differences(c) for c in (X, Y, Z)]
         diffs = [tuple(axis[k] for axis in per_axis) for k in range(4)]  # right, down, left, up as (x, y, z)
@@ -125,7 +139,6 @@ class _MeanCrossNormals(torch.autograd.Function):
         facing_away = torch.gt(_dot_(s, (X, Y, Z)), 0, out=torch.empty_like(rho))  # float, as the masks above
         sigma_rho = torch.addcmul(rho, rho, facing_away, value=-2)
         v = [c.mul_(rho) for c in s]  # s / |s|, before the turn to the camera
-        ctx.eps = eps
         ctx.save_for_backward(*(c for u in units for c in u), *inv_norms, *unclamped, *v, sigma_rho, unclamped_s,
                               *(c for d in diffs for c in d))
         return torch.stack([c * torch.sign(sigma_rho) for c in v], 1)
@@ -133,6 +146,15 @@ class _MeanCrossNormals(torch.autograd.Function):
     @staticmethod
     @once_differentiable
     def backward(ctx, grad: torch.Tensor):
+        if ctx.numba:
+            from ..kernels.normals import mean_cross_backward
+
+            (points,) = ctx.saved_tensors
+            g_points = torch.empty_like(points)
+            with kernels.launch():
+                mean_cross_backward(points.detach().numpy(), grad.detach().contiguous().numpy(), ctx.eps,
+                                    g_points.numpy())
+            return g_points, None
         saved = list(ctx.saved_tensors)
         units = [tuple(saved[3 * k:3 * k + 3]) for k in range(4)]
         inv_norms, unclamped, v = saved[12:16], saved[16:20], saved[20:23]

@@ -12,6 +12,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from .. import kernels
 from ..allocator import keep_freed_memory
 from ..checkpoint import CheckpointError, load_module
 from ..config import CONFIG_DIR
@@ -35,6 +36,10 @@ def predict(cfg: DictConfig) -> dict:
     _check_mandatory(cfg, PredictError)
     if cfg.get("keep_freed_memory", True):
         keep_freed_memory()  # each batch's maps reuse the last one's memory (selfsup_geo/allocator.py)
+    try:
+        kernels.configure(cfg.get("kernels", "auto"))  # numba or torch for the CPU kernels (selfsup_geo/kernels)
+    except (ValueError, RuntimeError) as err:
+        raise PredictError(str(err)) from None
     device = pick_device(str(cfg.device))
     given_K = load_intrinsics(cfg.get("intrinsics"))
     if given_K is None:
