@@ -25,6 +25,9 @@ not skew them; wall times are printed too. The cache lives in a temporary direct
 default trainer config's module, ``loss=full``, torch's default threads, batches from the cache): its CPU and wall
 time per batch, against which the data's CPU per batch is printed.
 
+``--noise-kernel``: the training sample (no truth at t, what ``loss=full`` trains on) rendered with the numba noise
+kernel (``selfsup_geo.kernels.noise``) against numpy's noise, interleaved, CPU per sample.
+
 ``--views``: the CPU of one rendered view at each size, and its split into a fixed cost per view and a cost per pixel
 (``--n`` streets, best of three passes).
 
@@ -316,6 +319,32 @@ def view_mode(sizes: list[tuple[int, int]], n: int) -> None:
         print(f"  fit over the sizes: {fixed:.2f} ms fixed per view + {1e6 * per_pixel:.1f} ns per pixel")
 
 
+def noise_kernel_mode(sizes, n: int, repeats: int) -> None:
+    """The training sample rendered afresh with the numba noise kernel (``selfsup_geo.kernels``) and with numpy's,
+    interleaved pass by pass over the same ``n`` samples (CPU per sample, medians of ``repeats`` passes), after
+    checking that both give the same tensors."""
+    from selfsup_geo import kernels
+
+    options = {"augment": True, "sensor_effects": True, "prev_stereo": False, "prev_ground_truth": False,
+               "ground_truth": False}  # the training sample of data.train_ground_truth: auto under loss=full
+    for h, w in sizes:
+        ds = SyntheticStreetDataset("train", n + 1, h, w, **options)
+        with kernels.use_backend("numba"):
+            first = ds[n]  # warm-up (and the kernel's compilation or cache load)
+        with kernels.use_backend("torch"):
+            same = all(torch.equal(first[k], v) for k, v in ds[n].items() if torch.is_tensor(v))
+        times = {"numpy": [], "numba": []}
+        for _ in range(repeats):
+            for name, backend in (("numpy", "torch"), ("numba", "numba")):
+                with kernels.use_backend(backend):
+                    cpu, _ = _timed(lambda i, ds=ds: ds[i], n)
+                times[name].append(1e3 * cpu / n)
+        med = {k: float(np.median(v)) for k, v in times.items()}
+        print(f"{h}x{w} training sample: numpy noise {med['numpy']:.2f} ms, numba noise {med['numba']:.2f} ms of CPU, "
+              f"numba / numpy {med['numba'] / med['numpy']:.3f} (medians of {repeats} passes over {n} samples; "
+              f"same tensors: {same})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=40, help="samples per resolution")
@@ -328,6 +357,8 @@ def main() -> None:
     parser.add_argument("--step", type=int, default=0, metavar="STEPS",
                         help="--cache: also time this many training steps, the data's share of them (0: none)")
     parser.add_argument("--quantisation", action="store_true", help="what the 8-bit images change")
+    parser.add_argument("--noise-kernel", action="store_true",
+                        help="the training sample with the numba noise kernel against numpy's (--n, --repeats)")
     parser.add_argument("--views", action="store_true",
                         help="CPU per rendered view at each size and its fixed / per-pixel split (--n streets)")
     args = parser.parse_args()
@@ -342,6 +373,9 @@ def main() -> None:
         return
     if args.views:
         view_mode(sizes, args.n)
+        return
+    if args.noise_kernel:
+        noise_kernel_mode(sizes, args.n, max(args.repeats, 1))
         return
     if args.cache:
         for h, w in sizes:

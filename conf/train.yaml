@@ -37,9 +37,9 @@ optimized_metric: val/abs_rel
 # again (selfsup_geo/allocator.py): 0.75x the step at 160x608 and about 0.9x at 128x416 on a 2-core CPU, for a
 # resident size that stays at its peak. No effect with another allocator. false: glibc's defaults.
 keep_freed_memory: true
-# The loss's longest per-pixel chain on the CPU (L_N's mean-cross normals): auto = numba kernels where numba imports
-# (pip install -e ".[kernels]"), torch's operators otherwise and on a GPU; torch; numba (an error without it).
-# selfsup_geo/kernels, docs/losses.md.
+# The longest per-pixel chains on the CPU (L_N's mean-cross normals, the renderer's noise): auto = numba kernels where
+# numba imports (pip install -e ".[kernels]"), torch's / numpy's operators otherwise and on a GPU; torch; numba (an
+# error without it). selfsup_geo/kernels, docs/losses.md, docs/data.md.
 kernels: auto
 checkpoint_every_n_steps: 100
 # A run resumed in the middle of an epoch continues that epoch's data order where it stopped (the training

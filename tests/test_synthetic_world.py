@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from selfsup_geo import kernels
 from selfsup_geo.data import SyntheticWorld, kitti_intrinsics
 from selfsup_geo.data.synthetic import CAMERA_HEIGHT
 from selfsup_geo.data.synthetic.raycast import BOX
@@ -159,9 +160,15 @@ def test_occlusion_culling_is_exact(world, monkeypatch):
         np.testing.assert_array_equal(a, b)
 
 
-def test_noise_batch_matches_the_plain_formula():
+NOISE_BACKENDS = ["torch", pytest.param("numba", marks=pytest.mark.skipif(not kernels.numba_available(),
+                                                                            reason="numba is not installed"))]
+
+
+@pytest.mark.parametrize("backend", NOISE_BACKENDS)
+def test_noise_batch_matches_the_plain_formula(backend):
     """The batched fractal noise (all requests together, each octave on a prefix of the hits sorted by how many
-    octaves reach them) is bit for bit the plain per-octave formula of ``fbm``'s docstring."""
+    octaves reach them, or the numba kernel's pass per octave) is bit for bit the plain per-octave formula of
+    ``fbm``'s docstring."""
     from selfsup_geo.data.synthetic.textures import Fbm, NoiseBatch, octave_fade, value_noise
 
     def plain(u, v, footprint, seed, wavelength, octaves, gain=0.6):
@@ -190,10 +197,25 @@ def test_noise_batch_matches_the_plain_formula():
     ]
     batch = NoiseBatch()
     handles = [batch.add(r) for r in requests]
-    values = batch.run()
-    for r, h in zip(requests, handles):
-        expected = plain(*r)
-        assert values[h].dtype == np.float32 and np.array_equal(values[h], expected)
+    with kernels.use_backend(backend):
+        values = batch.run()
+    with kernels.use_backend("torch"):  # the plain formula's value noise is numpy's own
+        for r, h in zip(requests, handles):
+            expected = plain(*r)
+            assert values[h].dtype == np.float32 and np.array_equal(values[h], expected)
+
+
+@pytest.mark.skipif(not kernels.numba_available(), reason="numba is not installed")
+def test_render_with_the_numba_noise_is_bit_for_bit_numpys(world):
+    """Views rendered with the numba noise kernel equal the numpy path's to the last bit (images, depth, normals,
+    surfaces): the render cache holds either."""
+    for T in (world.camera_pose(0), world.camera_pose(-1)):
+        with kernels.use_backend("torch"):
+            reference = world.render(T, K, H, W)
+        with kernels.use_backend("numba"):
+            fast = world.render(T, K, H, W)
+        for name, a, b in zip(fast._fields, fast, reference):
+            assert a.dtype == b.dtype and np.array_equal(a, b), name
 
 
 def test_scene_draws_match_numpy():

@@ -1,9 +1,13 @@
-"""Compiled CPU kernels (numba) for the loss's costliest per-pixel passes, with torch's formulation as the fallback.
+"""Compiled CPU kernels (numba) for the longest per-pixel chains of the loss and the renderer, with the torch /
+numpy formulation as the fallback.
 
 On a CPU a term written in torch runs as a chain of elementwise operators, each a pass over the whole map; the
 mean-cross normals of one 128x416 batch are some 160 of them. A numba kernel computes each pixel in one pass, in
 registers. The torch formulation stays the reference (tests compare the two in float64) and is what runs on a GPU,
 under ``torch.compile``, for dtypes other than float32 / float64, and wherever numba is not installed.
+
+Kernels: the mean-cross normals of L_N (:mod:`.normals`) and the synthetic renderer's fractal noise
+(:mod:`.noise`, bit for bit the numpy path, one thread: the renderer runs in one process per core).
 
 The backend is a process-wide choice:
 
@@ -12,7 +16,12 @@ The backend is a process-wide choice:
 - ``numba``: as ``auto``, but an error if numba cannot be imported.
 
 Set it with :func:`set_backend`, the ``kernels`` option of the train / evaluate / predict configs, or the
-``SELFSUP_GEO_KERNELS`` environment variable (read at import). The kernels use ``torch.get_num_threads()`` threads.
+``SELFSUP_GEO_KERNELS`` environment variable (read at import).
+
+The kernels run on the calling thread. They are compiled ``parallel=True`` all the same: numba compiles a ``prange``
+body with non-aliasing arrays, which LLVM vectorises (the loops run several times slower without). On two threads
+in a training step they were no faster than on one: numba's thread pool and torch's OpenMP threads, which spin a
+while after each operator, share the cores; on one thread the pool is never woken and takes nothing from torch.
 """
 
 from __future__ import annotations
@@ -24,7 +33,8 @@ from contextlib import contextmanager
 
 import torch
 
-__all__ = ["BACKENDS", "backend", "configure", "numba_available", "set_backend", "use_backend", "use_numba"]
+__all__ = ["BACKENDS", "backend", "configure", "numba_available", "numba_enabled", "set_backend", "use_backend",
+           "use_numba"]
 
 BACKENDS = ("auto", "torch", "numba")
 _lock = threading.Lock()  # numba's built-in thread pool (workqueue) must not be entered from two threads at once
@@ -40,7 +50,6 @@ def _checked(name: str, source: str) -> str:
 _backend = _checked(os.environ.get("SELFSUP_GEO_KERNELS", "auto"), "SELFSUP_GEO_KERNELS")
 _numba_error: str | None = None
 _numba_checked = False
-_THREADS = None
 
 
 def numba_available() -> bool:
@@ -88,6 +97,11 @@ def use_backend(name: str) -> Iterator[None]:
         set_backend(previous)
 
 
+def numba_enabled() -> bool:
+    """The backend allows numba and numba imports (for numpy callers: the renderer's noise)."""
+    return _backend != "torch" and numba_available()
+
+
 def use_numba(*tensors: torch.Tensor) -> bool:
     """Whether a kernel should take the numba path for these inputs: the backend allows it, numba imports, every
     tensor is a CPU float32 / float64 tensor of one dtype, and nothing is being traced by ``torch.compile``."""
@@ -100,10 +114,10 @@ def use_numba(*tensors: torch.Tensor) -> bool:
 
 
 @contextmanager
-def launch() -> Iterator[None]:
-    """Around a numba kernel call: one caller at a time, with torch's thread count."""
+def launch(threads: int = 1) -> Iterator[None]:
+    """Around a numba kernel call: one caller at a time, on ``threads`` threads (the calling one by default)."""
     import numba
 
     with _lock:
-        numba.set_num_threads(_THREADS or max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
         yield

@@ -38,7 +38,9 @@ _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); 
 # The version of the code that produces a sample (render cache key): computed when the renderer is imported, so it
 # describes the code this process runs even if the sources are edited later.
 CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}",
-                                   f"scipy {scipy.__version__}"))  # scipy: the sensor noise's normal quantiles
+                                   f"scipy {scipy.__version__}",  # scipy: the sensor noise's normal quantiles
+                                   # the numba noise (bit for bit numpy's, tested; versioned all the same)
+                                   (Path(__file__).parents[2] / "kernels" / "noise.py").read_text()))
 
 
 class SyntheticStreetDataset(Dataset):

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ... import kernels
 from .patterns import filtered_box, filtered_pulse, mix  # noqa: F401 - importable from here too
 
 _M1, _M2, _M3 = np.uint32(0x27D4EB2D), np.uint32(0x165667B1), np.uint32(0x9E3779B1)
@@ -209,6 +210,8 @@ def _fbm_batch(requests: list[Fbm], gain: float) -> list[np.ndarray]:
 def _fbm_sum(qu, qv, ratio, seeds, octaves: int, gain: float, counts) -> np.ndarray:
     """sum_k w_k (2 n_k - 1) over the octaves, unnormalised (see ``fbm``).
 
+    With numba (``selfsup_geo.kernels``) one pass per octave, bit for bit the numpy passes below (2-3x faster).
+
     qu, qv: coordinates in units of the first octave's wavelength; ratio: wavelength / (2 footprint); seeds:
     ``seed_hash`` per element; counts: octaves per element (None: ``octaves`` for all).
 
@@ -217,6 +220,15 @@ def _fbm_sum(qu, qv, ratio, seeds, octaves: int, gain: float, counts) -> np.ndar
     elements an octave reaches are a prefix: every octave works on contiguous slices, without gathers.
     """
     n = len(qu)
+    if n and kernels.numba_enabled():
+        from ...kernels.noise import fbm_sum
+
+        out = np.empty(n, np.float32)
+        seeds = np.broadcast_to(seeds, (n,)).astype(np.uint32, copy=False)
+        counts = np.full(n, octaves, np.int8) if counts is None else counts.astype(np.int8, copy=False)
+        with kernels.launch():  # one thread: the renderer runs in one process per core
+            fbm_sum(qu, qv, ratio, seeds, int(octaves), float(gain), counts, out)
+        return out
     reach = np.zeros(n, np.int8)
     for k in range(octaves):
         reach += ratio > float(2**k)
