@@ -27,11 +27,12 @@ import numpy as np
 
 from selfsup_geo import kernels
 from selfsup_geo.data.synthetic import textures as T
+from selfsup_geo.kernels.noise import _mix  # one lattice corner's hash, as the package's kernel computes it
 from selfsup_geo.kernels.noise import (
     fbm_sum as fbm_sum_by_octave,  # the package's kernel: one pass per octave
 )
 
-_M1, _M2, _MIX = np.uint32(T._M1), np.uint32(T._M2), np.uint32(T._MIX)
+_M1, _M2 = np.uint32(T._M1), np.uint32(T._M2)
 _TO_SIGNED = np.float32(T._TO_SIGNED)
 
 
@@ -74,14 +75,6 @@ def fbm_sum_per_element(qu, qv, ratio, seeds, octaves, gain, counts, out):
             acc += (v * _TO_SIGNED - f32(1.0)) * w
             amp *= gain
         out[i] = acc
-
-
-@nb.njit(inline="always", cache=True)
-def _mix(h):
-    h = np.uint32(h ^ (h >> np.uint32(16)))
-    h = np.uint32(h * _MIX)
-    h = np.uint32(h ^ (h >> np.uint32(15)))
-    return np.float32(np.int32(h >> np.uint32(8)))
 
 
 def inputs(n: int, seed: int = 0):

@@ -15,12 +15,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationToMissingValueError, MissingMandatoryValue
 
-from . import kernels
-from .allocator import keep_freed_memory
 from .checkpoint import CheckpointError, load_module
 from .config import CONFIG_DIR
 from .eval.kitti_tasks import EvaluationInputError, run_depth, run_normal, run_pose
 from .eval.report import render_table, write_metrics
+from .process import apply_process_settings
 
 log = logging.getLogger(__name__)
 
@@ -68,12 +67,7 @@ def network_size(cfg: DictConfig, run_cfg: DictConfig) -> tuple[int, int]:
 def evaluate(cfg: DictConfig) -> dict:
     """Run ``cfg.task`` and write its metrics; returns the result (rows of metrics plus what was used)."""
     check_config(cfg)
-    if cfg.get("keep_freed_memory", True):
-        keep_freed_memory()  # each batch's maps reuse the last one's memory (selfsup_geo/allocator.py)
-    try:
-        kernels.configure(cfg.get("kernels", "auto"))  # numba or torch for the CPU kernels (selfsup_geo/kernels)
-    except (ValueError, RuntimeError) as err:
-        raise EvaluationInputError(str(err)) from None
+    apply_process_settings(cfg, EvaluationInputError)  # malloc keeping freed memory, the CPU kernels' backend
     device = resolve_device(str(cfg.device))
     module, run_cfg = load_module(cfg.ckpt_path, device=device)
     size = network_size(cfg, run_cfg)

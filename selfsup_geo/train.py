@@ -23,8 +23,6 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from . import kernels
-from .allocator import keep_freed_memory
 from .checkpoint import CheckpointError, architecture_mismatch, load_checkpoint
 from .config import CONFIG_DIR
 from .data.kitti import KittiFormatError
@@ -39,6 +37,7 @@ from .lightning.reliability import (
     resume_training_data_exactly,
 )
 from .losses import LossConfigError
+from .process import apply_process_settings
 
 log = logging.getLogger(__name__)
 
@@ -177,12 +176,7 @@ def train(cfg: DictConfig, extra_callbacks: list[L.Callback] | None = None) -> d
     ``extra_callbacks`` join the configured ones (for code that drives training from Python).
     """
     check_config(cfg)
-    if cfg.get("keep_freed_memory", True):
-        keep_freed_memory()  # before the first step and the DataLoader workers' fork (selfsup_geo/allocator.py)
-    try:
-        kernels.configure(cfg.get("kernels", "auto"))  # numba or torch for the CPU kernels (selfsup_geo/kernels)
-    except (ValueError, RuntimeError) as err:
-        raise ConfigError(str(err)) from None
+    apply_process_settings(cfg, ConfigError)  # malloc keeping freed memory, the CPU kernels' backend
     output_dir = prepare_output_dir(cfg.paths.output_dir)
     overwrite = overwrites_a_finished_job(output_dir, cfg.get("ckpt_path"))
     if overwrite:

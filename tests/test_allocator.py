@@ -9,6 +9,7 @@ import textwrap
 import pytest
 from omegaconf import OmegaConf
 
+from selfsup_geo import process as process_module
 from selfsup_geo import train as train_module
 from selfsup_geo.config import compose
 
@@ -55,7 +56,7 @@ def test_freed_blocks_stay_with_the_process_and_are_reused_without_faults():
 def test_the_training_entry_point_sets_it_unless_told_not_to(monkeypatch, tiny_overrides):
     assert OmegaConf.load(train_module.CONFIG_DIR / "train.yaml").keep_freed_memory is True
     calls = []
-    monkeypatch.setattr(train_module, "keep_freed_memory", lambda: calls.append(1) or True)
+    monkeypatch.setattr(process_module, "keep_freed_memory", lambda: calls.append(1) or True)  # what train calls
     for value, expected in (("true", [1]), ("false", [])):
         calls.clear()
         cfg = compose([f"keep_freed_memory={value}", "debug=fast_dev_run", *tiny_overrides])
@@ -81,7 +82,7 @@ def test_predict_and_evaluate_set_it_before_they_load_anything_unless_told_not_t
     ):
         assert OmegaConf.load(train_module.CONFIG_DIR / f"{name}.yaml").keep_freed_memory is True
         calls = []
-        monkeypatch.setattr(module, "keep_freed_memory", lambda calls=calls: calls.append(1) or True)
+        monkeypatch.setattr(process_module, "keep_freed_memory", lambda calls=calls: calls.append(1) or True)
         with pytest.raises(error):  # stops at the missing input or checkpoint, after the setting
             run(compose([f"keep_freed_memory={value}", *overrides], config_name=name))
         assert calls == expected, name

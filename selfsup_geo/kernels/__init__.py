@@ -105,12 +105,12 @@ def numba_enabled() -> bool:
 def use_numba(*tensors: torch.Tensor) -> bool:
     """Whether a kernel should take the numba path for these inputs: the backend allows it, numba imports, every
     tensor is a CPU float32 / float64 tensor of one dtype, and nothing is being traced by ``torch.compile``."""
-    if _backend == "torch" or torch.compiler.is_compiling():
+    if torch.compiler.is_compiling():
         return False
     dtype = tensors[0].dtype
     if dtype not in (torch.float32, torch.float64) or any(t.device.type != "cpu" or t.dtype != dtype for t in tensors):
         return False
-    return numba_available()
+    return numba_enabled()
 
 
 @contextmanager

@@ -12,11 +12,10 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from .. import kernels
-from ..allocator import keep_freed_memory
 from ..checkpoint import CheckpointError, load_module
 from ..config import CONFIG_DIR
 from ..geometry import resize_intrinsics
+from ..process import apply_process_settings
 from .errors import PredictError
 from .inputs import Frame, list_frames
 from .intrinsics import default_intrinsics, load_intrinsics
@@ -34,12 +33,7 @@ def predict(cfg: DictConfig) -> dict:
 
     # Cheap checks first, then the model.
     _check_mandatory(cfg, PredictError)
-    if cfg.get("keep_freed_memory", True):
-        keep_freed_memory()  # each batch's maps reuse the last one's memory (selfsup_geo/allocator.py)
-    try:
-        kernels.configure(cfg.get("kernels", "auto"))  # numba or torch for the CPU kernels (selfsup_geo/kernels)
-    except (ValueError, RuntimeError) as err:
-        raise PredictError(str(err)) from None
+    apply_process_settings(cfg, PredictError)  # malloc keeping freed memory, the CPU kernels' backend
     device = pick_device(str(cfg.device))
     given_K = load_intrinsics(cfg.get("intrinsics"))
     if given_K is None:
