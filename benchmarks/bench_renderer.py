@@ -25,8 +25,10 @@ not skew them; wall times are printed too. The cache lives in a temporary direct
 default trainer config's module, ``loss=full``, torch's default threads, batches from the cache): its CPU and wall
 time per batch, against which the data's CPU per batch is printed.
 
-``--noise-kernel``: the training sample (no truth at t, what ``loss=full`` trains on) rendered with the numba noise
-kernel (``selfsup_geo.kernels.noise``) against numpy's noise, interleaved, CPU per sample.
+``--kernels``: the training sample (no truth at t, what ``loss=full`` trains on) rendered with the renderer's numba
+kernels (``selfsup_geo.kernels``: the noise, the ray cast and the per-hit geometry) against the numpy path,
+interleaved, CPU per sample. Until 2026-12-25 the noise was the only one (the flag was ``--noise-kernel``, still
+accepted).
 
 ``--views``: the CPU of one rendered view at each size, and its split into a fixed cost per view and a cost per pixel
 (``--n`` streets, best of three passes).
@@ -319,8 +321,8 @@ def view_mode(sizes: list[tuple[int, int]], n: int) -> None:
         print(f"  fit over the sizes: {fixed:.2f} ms fixed per view + {1e6 * per_pixel:.1f} ns per pixel")
 
 
-def noise_kernel_mode(sizes, n: int, repeats: int) -> None:
-    """The training sample rendered afresh with the numba noise kernel (``selfsup_geo.kernels``) and with numpy's,
+def kernels_mode(sizes, n: int, repeats: int) -> None:
+    """The training sample rendered afresh with the renderer's numba kernels (``selfsup_geo.kernels``) and without,
     interleaved pass by pass over the same ``n`` samples (CPU per sample, medians of ``repeats`` passes), after
     checking that both give the same tensors."""
     from selfsup_geo import kernels
@@ -340,7 +342,7 @@ def noise_kernel_mode(sizes, n: int, repeats: int) -> None:
                     cpu, _ = _timed(lambda i, ds=ds: ds[i], n)
                 times[name].append(1e3 * cpu / n)
         med = {k: float(np.median(v)) for k, v in times.items()}
-        print(f"{h}x{w} training sample: numpy noise {med['numpy']:.2f} ms, numba noise {med['numba']:.2f} ms of CPU, "
+        print(f"{h}x{w} training sample: numpy {med['numpy']:.2f} ms, numba kernels {med['numba']:.2f} ms of CPU, "
               f"numba / numpy {med['numba'] / med['numpy']:.3f} (medians of {repeats} passes over {n} samples; "
               f"same tensors: {same})")
 
@@ -357,8 +359,8 @@ def main() -> None:
     parser.add_argument("--step", type=int, default=0, metavar="STEPS",
                         help="--cache: also time this many training steps, the data's share of them (0: none)")
     parser.add_argument("--quantisation", action="store_true", help="what the 8-bit images change")
-    parser.add_argument("--noise-kernel", action="store_true",
-                        help="the training sample with the numba noise kernel against numpy's (--n, --repeats)")
+    parser.add_argument("--kernels", "--noise-kernel", action="store_true",
+                        help="the training sample with the renderer's numba kernels against numpy (--n, --repeats)")
     parser.add_argument("--views", action="store_true",
                         help="CPU per rendered view at each size and its fixed / per-pixel split (--n streets)")
     args = parser.parse_args()
@@ -374,8 +376,8 @@ def main() -> None:
     if args.views:
         view_mode(sizes, args.n)
         return
-    if args.noise_kernel:
-        noise_kernel_mode(sizes, args.n, max(args.repeats, 1))
+    if args.kernels:
+        kernels_mode(sizes, args.n, max(args.repeats, 1))
         return
     if args.cache:
         for h, w in sizes:

@@ -128,3 +128,91 @@ def test_backend_from_the_environment_is_checked(monkeypatch):
     monkeypatch.delenv("SELFSUP_GEO_KERNELS")
     importlib.reload(kernels)
     assert kernels.backend() == "auto"
+
+
+# The renderer's kernels: bit for bit the numpy path (the render cache stores either's samples).
+
+
+def _cast_both(prims, world_to_cam, K, H, W):
+    from selfsup_geo.data.synthetic.raycast import _cast
+
+    with kernels.use_backend("torch"):
+        reference = _cast(prims, world_to_cam, K, H, W)
+    with kernels.use_backend("numba"):
+        fast = _cast(prims, world_to_cam, K, H, W)
+    return reference, fast
+
+
+def _assert_bitwise(reference, fast, names):
+    for name, a, b in zip(names, reference, fast):
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        assert a.tobytes() == b.tobytes(), name
+
+
+@numba_only
+def test_numba_ray_cast_on_ties_zero_components_and_near_misses():
+    """An analytic scene built to reach every rule of the numpy cast: the principal column and row (ray components
+    exactly 0, slabs at 0 / 0 = NaN where a box face passes through the camera), two identical boxes and two
+    identical spheres (exact ties: the first large primitive keeps a pixel, the last small one takes it), small and
+    large copies of each kind, a yawed box, a box behind the camera, and primitives grazing the image border."""
+    import numpy as np
+
+    from selfsup_geo.data.synthetic.camera import kitti_intrinsics
+    from selfsup_geo.data.synthetic.raycast import BOX, CYLINDER, PLANE, SPHERE, Primitives
+
+    rows = [  # kind, centre, half sizes, yaw
+        (PLANE, (0, 0, 0), (0, 0, 0), 0.0),
+        (BOX, (1.0, -1.0, 8.0), (1.0, 1.0, 1.0), 0.0),  # its left face is the plane x = 0, through the camera
+        (BOX, (1.0, -1.0, 8.0), (1.0, 1.0, 1.0), 0.0),  # the same box: ties everywhere
+        (BOX, (-3.0, -2.0, 12.0), (1.5, 2.0, 0.7), 0.6),
+        (BOX, (0.0, -1.0, -5.0), (1.0, 1.0, 1.0), 0.0),  # behind the camera
+        (SPHERE, (-1.0, -1.2, 6.0), (0.8, 0.8, 0.8), 0.0),
+        (SPHERE, (-1.0, -1.2, 6.0), (0.8, 0.8, 0.8), 0.0),
+        (CYLINDER, (2.5, -2.0, 9.0), (0.4, 2.0, 0.4), 0.0),
+        (SPHERE, (8.0, -12.0, 60.0), (0.3, 0.3, 0.3), 0.0),  # small on screen: batched
+        (SPHERE, (8.0, -12.0, 60.0), (0.3, 0.3, 0.3), 0.0),
+        (BOX, (12.0, -12.0, 70.0), (0.5, 0.5, 0.5), 0.3),
+        (BOX, (12.0, -12.0, 70.0), (0.5, 0.5, 0.5), 0.3),
+        (CYLINDER, (4.0, -12.0, 50.0), (0.25, 1.0, 0.25), 0.0),
+        (BOX, (30.0, -5.0, 20.0), (1.0, 5.0, 30.0), 0.0),  # past the right border
+    ]
+    kind = np.array([r[0] for r in rows])
+    prims = Primitives(kind, np.array([r[1] for r in rows], float), np.array([r[2] for r in rows], float),
+                       np.array([r[3] for r in rows]), np.zeros(len(rows), np.int64),
+                       np.zeros((len(rows), 8), np.float32))
+    world_to_cam = np.eye(4)
+    world_to_cam[1, 3] = 1.0  # the camera 1 m above the road (y down)
+    for H, W in ((64, 208), (128, 416)):
+        K = kitti_intrinsics(H, W)  # principal point at (W/2, H/2): integer pixels, exact zeros in the rays
+        reference, fast = _cast_both(prims, world_to_cam, K, H, W)
+        _assert_bitwise(reference[1:], fast[1:], ("dirs", "t", "primitive"))
+        m = reference[3]
+        assert (m == 1).any() and (m == 5).any() and not (m == 2).any() and not (m == 6).any()  # large twins:
+        # the first keeps the tie; small twins: the last takes it
+        assert (m == 9).any() and (m == 11).any() and not (m == 8).any() and not (m == 10).any()
+        assert (m == 7).any() and (m == 12).any()
+
+
+@numba_only
+@pytest.mark.parametrize("size", [(128, 416), (16, 32)])
+def test_numba_ray_cast_from_tilted_cameras_in_streets(size):
+    """Streets with moving cars, seen from cameras turned, tilted and rolled (boxes at every yaw to the rays):
+    t, primitive and rays bit for bit numpy's."""
+    import numpy as np
+    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+
+    from selfsup_geo.data.synthetic.camera import kitti_intrinsics
+    from selfsup_geo.data.synthetic.world import SyntheticWorld
+
+    H, W = size
+    K = kitti_intrinsics(H, W)
+    rng = np.random.default_rng(3)
+    for street in range(3):
+        world = SyntheticWorld.for_frames((9, 0, street), [0, -1], moving_cars=0.5).at(-1)
+        for _ in range(4):
+            turn = np.eye(4)
+            angles = torch.tensor(rng.uniform(-0.4, 0.4, 3), dtype=torch.float64)
+            turn[:3, :3] = axis_angle_to_rotation_matrix(angles[None]).numpy()[0]
+            turn[:3, 3] = rng.uniform(-1.0, 1.0, 3)
+            reference, fast = _cast_both(world.primitives, turn @ world.camera_pose(-1), K, H, W)
+            _assert_bitwise(reference[1:], fast[1:], ("dirs", "t", "primitive"))

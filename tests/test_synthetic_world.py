@@ -206,16 +206,20 @@ def test_noise_batch_matches_the_plain_formula(backend):
 
 
 @pytest.mark.skipif(not kernels.numba_available(), reason="numba is not installed")
-def test_render_with_the_numba_noise_is_bit_for_bit_numpys(world):
-    """Views rendered with the numba noise kernel equal the numpy path's to the last bit (images, depth, normals,
-    surfaces): the render cache holds either."""
+@pytest.mark.parametrize("size", [(H, W), (16, 32)])  # at 16x32 the road is a small primitive (batched)
+def test_render_with_the_numba_kernels_is_bit_for_bit_numpys(world, size):
+    """Views rendered with the numba kernels (noise, ray cast, hit geometry) equal the numpy path's to the last bit,
+    signed zeros included (images, depth, normals, surfaces): the render cache holds either."""
+    h, w = size
+    k = kitti_intrinsics(h, w)
     for T in (world.camera_pose(0), world.camera_pose(-1)):
         with kernels.use_backend("torch"):
-            reference = world.render(T, K, H, W)
+            reference = world.render(T, k, h, w)
         with kernels.use_backend("numba"):
-            fast = world.render(T, K, H, W)
+            fast = world.render(T, k, h, w)
         for name, a, b in zip(fast._fields, fast, reference):
-            assert a.dtype == b.dtype and np.array_equal(a, b), name
+            assert a.dtype == b.dtype and a.strides == b.strides, name
+            assert np.ascontiguousarray(a).tobytes() == np.ascontiguousarray(b).tobytes(), name
 
 
 def test_scene_draws_match_numpy():

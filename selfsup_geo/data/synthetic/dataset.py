@@ -39,8 +39,10 @@ _FRAME_OFFSET = 1 << 20  # frames may be negative (previous frames of frame 0); 
 # describes the code this process runs even if the sources are edited later.
 CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy {np.__version__}",
                                    f"scipy {scipy.__version__}",  # scipy: the sensor noise's normal quantiles
-                                   # the numba noise (bit for bit numpy's, tested; versioned all the same)
-                                   (Path(__file__).parents[2] / "kernels" / "noise.py").read_text()))
+                                   # the renderer's numba kernels (bit for bit numpy's, tested; versioned all
+                                   # the same)
+                                   *((Path(__file__).parents[2] / "kernels" / name).read_text()
+                                     for name in ("noise.py", "raycast.py", "hits.py"))))
 
 
 class SyntheticStreetDataset(Dataset):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import kernels
 from .primitives import (  # noqa: F401 - the primitives' names stay importable from here
     _EPS,
     _NEAR,
@@ -93,13 +94,19 @@ def _cast(prims: Primitives, world_to_cam: np.ndarray, K: np.ndarray, H: int, W:
     x = ((np.arange(W) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
     y = ((np.arange(H) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
     R = R_c2w.astype(np.float32)
+    rects, zmin = _screen_rects(prims, world_to_cam, K, H, W)
+    if kernels.numba_enabled():  # the same arithmetic as below, in one compiled pass per primitive
+        from ...kernels.raycast import cast, cast_program
+
+        ints, coeffs = cast_program(prims, origin, rects, zmin, _CULL_MARGIN)
+        with kernels.launch():  # one thread: the renderer runs in one process per core
+            return (origin, *cast(x[0], y[:, 0], R, ints, coeffs))
     dirs = np.empty((3, H, W), np.float32)  # (3,H,W): row-contiguous views
     for i in range(3):
         np.add(R[i, 0] * x, R[i, 1] * y, out=dirs[i])
         dirs[i] += R[i, 2]
     best_t = np.full((H, W), np.inf, np.float32)
     best_m = np.full((H, W), -1, np.int32)
-    rects, zmin = _screen_rects(prims, world_to_cam, K, H, W)
     area = np.maximum(rects[:, 1] - rects[:, 0], 0) * np.maximum(rects[:, 3] - rects[:, 2], 0)
     small = (area > 0) & (area <= _SMALL_AREA)
     kinds, halves, cos_sin = prims._lists

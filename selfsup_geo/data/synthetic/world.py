@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ... import kernels
 from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits, Params, mix, shade_groups
 from .plain import check_plain_share, paint_plain
 from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
@@ -216,16 +217,28 @@ def _render(
     # component access stays contiguous.
     codes, params_t = tables
     code = codes.take(m + 1)
-    order = np.argsort(code, kind="stable")
-    ends = np.cumsum(np.bincount(code, minlength=256))
-    hit, sky_px = order[: ends[254]], order[ends[254] :]
-    mh, th, d = m[hit], t[hit], np.take(dirs, hit, axis=1)
-    pts = (origin.astype(np.float32)[:, None] + th * d).T
-    normal, face, uv = surface_frame(prims, pts, mh)
-    inv_len = 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    cos = (normal[:, 0] * d[0] + normal[:, 1] * d[1] + normal[:, 2] * d[2]) * inv_len
-    normal[cos > 0] *= -1.0  # face the camera (only matters for surfaces seen from behind)
-    fp = th / (inv_len * f * np.maximum(np.abs(cos), 0.15))  # distance / f / |cos|
+    if kernels.numba_enabled():  # the same arithmetic as below, as a counting sort and one pass over the hits
+        from ...kernels.hits import hit_geometry, sort_by_shader
+
+        with kernels.launch():  # one thread: the renderer runs in one process per core
+            order, ends = sort_by_shader(code)
+            hit = order[: ends[254]]
+            table = np.stack(prims._frame_tables(np.float32))
+            pts, normal, face, uv, fp = hit_geometry(hit, dirs, t, m, prims.kind, table,
+                                                     origin.astype(np.float32), np.float32(f))
+        pts, normal, uv, mh, th = pts.T, normal.T, uv.T, m[hit], t[hit]
+    else:
+        order = np.argsort(code, kind="stable")
+        ends = np.cumsum(np.bincount(code, minlength=256))
+        hit = order[: ends[254]]
+        mh, th, d = m[hit], t[hit], np.take(dirs, hit, axis=1)
+        pts = (origin.astype(np.float32)[:, None] + th * d).T
+        normal, face, uv = surface_frame(prims, pts, mh)
+        inv_len = 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        cos = (normal[:, 0] * d[0] + normal[:, 1] * d[1] + normal[:, 2] * d[2]) * inv_len
+        normal[cos > 0] *= -1.0  # face the camera (only matters for surfaces seen from behind)
+        fp = th / (inv_len * f * np.maximum(np.abs(cos), 0.15))  # distance / f / |cos|
+    sky_px = order[ends[254] :]
 
     jobs, slices = [], []
     for c in np.flatnonzero(np.diff(ends[:255], prepend=0)).tolist():
