@@ -46,6 +46,19 @@ def sky(dirs: np.ndarray, f: float) -> np.ndarray:
     return mix(colour, _CLOUD, 0.8 * cloud * np.clip(el / 0.1, 0.0, 1.0))
 
 
+def hit_frames(prims: Primitives, origin: np.ndarray, d: np.ndarray, th: np.ndarray, mh: np.ndarray, f: float):
+    """The geometry the shaders need at N hits: rays d (3,N) float32 from ``origin`` (3,), ray parameters th (N,),
+    primitives mh (N,), focal length f. Returns points, normals facing the camera (N,3) (views of planar arrays),
+    faces (N,) int, surface coordinates uv (N,2) and the texture footprint fp (N,): distance / f / |cos|."""
+    pts = (origin.astype(np.float32)[:, None] + th * d).T
+    normal, face, uv = surface_frame(prims, pts, mh)
+    inv_len = 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    cos = (normal[:, 0] * d[0] + normal[:, 1] * d[1] + normal[:, 2] * d[2]) * inv_len
+    normal[cos > 0] *= -1.0  # face the camera (only matters for surfaces seen from behind)
+    fp = th / (inv_len * f * np.maximum(np.abs(cos), 0.15))
+    return pts, normal, face, uv, fp
+
+
 def render(
     prims: Primitives,
     sun: np.ndarray,
@@ -67,13 +80,8 @@ def render(
     # vectors are stored planar, (3,N), and handed on as (N,3) views: component access stays contiguous.
     group = prims.kind * NUM_MATERIALS + prims.material  # per primitive
     hit = hit[np.argsort(group[m[hit]].astype(np.uint8), kind="stable")]
-    mh, th, d = m[hit], t[hit], np.take(dirs, hit, axis=1)
-    pts = (origin.astype(np.float32)[:, None] + th * d).T
-    normal, face, uv = surface_frame(prims, pts, mh)
-    inv_len = 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    cos = (normal[:, 0] * d[0] + normal[:, 1] * d[1] + normal[:, 2] * d[2]) * inv_len
-    normal[cos > 0] *= -1.0  # face the camera (only matters for surfaces seen from behind)
-    fp = th / (inv_len * f * np.maximum(np.abs(cos), 0.15))  # distance / f / |cos|
+    mh, th = m[hit], t[hit]
+    pts, normal, face, uv, fp = hit_frames(prims, origin, np.take(dirs, hit, axis=1), th, mh, f)
 
     albedo = np.empty((3, len(hit)), np.float32).T
     for g, s in groups(group[mh]):

@@ -13,7 +13,7 @@ from ... import kernels
 from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits, Params, mix, shade_groups
 from .plain import check_plain_share, paint_plain
 from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
-from .render import _CLOUD, _HORIZON, _ZENITH, Rendering
+from .render import _CLOUD, _HORIZON, _ZENITH, Rendering, hit_frames
 from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
 from .textures import Fbm
 from .traffic import Traffic, build_traffic, check_moving_cars
@@ -231,13 +231,8 @@ def _render(
         order = np.argsort(code, kind="stable")
         ends = np.cumsum(np.bincount(code, minlength=256))
         hit = order[: ends[254]]
-        mh, th, d = m[hit], t[hit], np.take(dirs, hit, axis=1)
-        pts = (origin.astype(np.float32)[:, None] + th * d).T
-        normal, face, uv = surface_frame(prims, pts, mh)
-        inv_len = 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        cos = (normal[:, 0] * d[0] + normal[:, 1] * d[1] + normal[:, 2] * d[2]) * inv_len
-        normal[cos > 0] *= -1.0  # face the camera (only matters for surfaces seen from behind)
-        fp = th / (inv_len * f * np.maximum(np.abs(cos), 0.15))  # distance / f / |cos|
+        mh, th = m[hit], t[hit]
+        pts, normal, face, uv, fp = hit_frames(prims, origin, np.take(dirs, hit, axis=1), th, mh, f)
     sky_px = order[ends[254] :]
 
     jobs, slices = [], []
