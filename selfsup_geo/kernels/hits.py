@@ -103,3 +103,30 @@ def hit_geometry(hit, dirs, t, m, kind, table, origin, f):
         uv[0, i], uv[1, i] = u0, u1
         fp[i] = ti / (inv_len * f * _maximum(np.abs(cos), f32(0.15)))  # distance / f / |cos|
     return pts, normal, face, uv, fp
+
+
+@nb.njit(parallel=True, **_jit)
+def compose(hit, sky_px, albedo, sun_term, normal, th, mh, face, sky_colour, R, ambient, direct, pixels):
+    """The view's colour (3,P) (before the clip to [0, 1]), camera-frame normals (3,P), depth (P,) and surface ids
+    (P,) int64 from the hits' albedo, sun term max(n . sun, 0), world normals (3,N), t, primitive and face, and the
+    sky's colour (3,S) at ``sky_px``: ``world._render``'s lighting and scatters. R (3,3) float32 world-to-camera;
+    ambient and direct = 1 - ambient as float32."""
+    f32 = np.float32
+    colour = np.empty((3, pixels), np.float32)
+    normals = np.zeros((3, pixels), np.float32)
+    depth = np.zeros(pixels, np.float32)
+    surface = np.full(pixels, -1, np.int64)
+    for i in nb.prange(hit.shape[0]):
+        j = hit[i]
+        nx, ny, nz = normal[0, i], normal[1, i], normal[2, i]
+        light = ambient * (f32(0.8) - f32(0.2) * ny) + direct * sun_term[i]  # hemispherical ambient + sun
+        for c in range(3):
+            colour[c, j] = albedo[c, i] * light
+            normals[c, j] = R[c, 0] * nx + R[c, 1] * ny + R[c, 2] * nz
+        depth[j] = th[i]
+        surface[j] = np.int64(mh[i]) * 8 + face[i]  # SURFACE_STRIDE
+    for i in nb.prange(sky_px.shape[0]):
+        j = sky_px[i]
+        for c in range(3):
+            colour[c, j] = sky_colour[c, i]
+    return colour, normals, depth, surface

@@ -249,24 +249,32 @@ def _render(
         albedo[:, s] = a
 
     sun_term = np.maximum(normal @ sun.astype(np.float32), 0.0)
-    light = ambient * (0.8 - 0.2 * normal[:, 1]) + (1.0 - ambient) * sun_term  # hemispherical ambient + sun
     R = world_to_cam[:3, :3].astype(np.float32)
-    colour = np.empty((3, H * W), np.float32)
-    normals = np.zeros((3, H * W), np.float32)
     sky_colour = sky_finish(cloud_noise)
-    for i in range(3):  # scatters into row views (1-D fancy assignment: twice as fast as colour[i, hit])
-        albedo[i] *= light
-        row = colour[i]
-        row[hit] = albedo[i]
-        row[sky_px] = sky_colour[i]
-        n = R[i, 0] * normal[:, 0]
-        n += R[i, 1] * normal[:, 1]
-        n += R[i, 2] * normal[:, 2]
-        normals[i][hit] = n
-    depth = np.zeros(H * W, np.float32)
-    depth[hit] = th
-    surface = np.full(H * W, -1, np.int64)
-    surface[hit] = mh * SURFACE_STRIDE + face
+    if kernels.numba_enabled() and type(ambient) is float:  # a Python float: numpy rounds it to float32 as here
+        from ...kernels.hits import compose
+
+        with kernels.launch():
+            colour, normals, depth, surface = compose(
+                hit, sky_px, albedo, sun_term, normal.T, th, mh, face, sky_colour, R, np.float32(ambient),
+                np.float32(1.0 - ambient), H * W)  # fmt: skip
+    else:
+        light = ambient * (0.8 - 0.2 * normal[:, 1]) + (1.0 - ambient) * sun_term  # hemispherical ambient + sun
+        colour = np.empty((3, H * W), np.float32)
+        normals = np.zeros((3, H * W), np.float32)
+        for i in range(3):  # scatters into row views (1-D fancy assignment: twice as fast as colour[i, hit])
+            albedo[i] *= light
+            row = colour[i]
+            row[hit] = albedo[i]
+            row[sky_px] = sky_colour[i]
+            n = R[i, 0] * normal[:, 0]
+            n += R[i, 1] * normal[:, 1]
+            n += R[i, 2] * normal[:, 2]
+            normals[i][hit] = n
+        depth = np.zeros(H * W, np.float32)
+        depth[hit] = th
+        surface = np.full(H * W, -1, np.int64)
+        surface[hit] = mh * SURFACE_STRIDE + face
     np.clip(colour, 0.0, 1.0, out=colour)
     return Rendering(
         colour.reshape(3, H, W).transpose(1, 2, 0),
