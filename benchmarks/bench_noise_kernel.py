@@ -27,12 +27,11 @@ import numpy as np
 
 from selfsup_geo import kernels
 from selfsup_geo.data.synthetic import textures as T
-from selfsup_geo.kernels.noise import _mix  # one lattice corner's hash, as the package's kernel computes it
 from selfsup_geo.kernels.noise import (
     fbm_sum as fbm_sum_by_octave,  # the package's kernel: one pass per octave
 )
+from selfsup_geo.kernels.noise import lattice  # the value noise of one point, as the package's kernel has it
 
-_M1, _M2 = np.uint32(T._M1), np.uint32(T._M2)
 _TO_SIGNED = np.float32(T._TO_SIGNED)
 
 
@@ -54,24 +53,7 @@ def fbm_sum_per_element(qu, qv, ratio, seeds, octaves, gain, counts, out):
             if k:
                 r = r * f32(0.5)
             w = min(max(r - f32(1.0), f32(0.0)), f32(1.0)) * f32(amp)
-            x = qu[i] * f32(2.0**k) + f32(17.3 * k)
-            y = qv[i] * f32(2.0**k) - f32(5.1 * k)
-            fx, fy = np.floor(x), np.floor(y)
-            hu, hv = np.uint32(np.int32(fx)), np.uint32(np.int32(fy))
-            sx, sy = x - fx, y - fy
-            sx = (sx * sx) * (f32(3.0) - sx * f32(2.0))
-            sy = (sy * sy) * (f32(3.0) - sy * f32(2.0))
-            # uint32 arithmetic wraps: numba widens uint32 operations to 64 bits, so each result is cut back
-            hu = np.uint32(hu * _M1)
-            hv = np.uint32(hv * _M2)
-            hv1 = np.uint32(np.uint32(hv + _M2) ^ s)
-            hv = np.uint32(hv ^ s)
-            hu1 = np.uint32(hu + _M1)
-            a, b = _mix(hu ^ hv), _mix(hu1 ^ hv)
-            c, d = _mix(hu ^ hv1), _mix(hu1 ^ hv1)
-            top = (b - a) * sx + a
-            bottom = (d - c) * sx + c
-            v = (bottom - top) * sy + top
+            v = lattice(qu[i] * f32(2.0**k) + f32(17.3 * k), qv[i] * f32(2.0**k) - f32(5.1 * k), s)
             acc += (v * _TO_SIGNED - f32(1.0)) * w
             amp *= gain
         out[i] = acc

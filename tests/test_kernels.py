@@ -216,3 +216,67 @@ def test_numba_ray_cast_from_tilted_cameras_in_streets(size):
             turn[:3, 3] = rng.uniform(-1.0, 1.0, 3)
             reference, fast = _cast_both(world.primitives, turn @ world.camera_pose(-1), K, H, W)
             _assert_bitwise(reference[1:], fast[1:], ("dirs", "t", "primitive"))
+
+
+@numba_only
+@pytest.mark.parametrize("material", ["road", "pavement", "facade0", "facade1", "facade2"])
+@pytest.mark.parametrize("shared", ["one-primitive", "per-hit-primitives", "one-row"])
+def test_numba_shaders_equal_numpys_bit_for_bit(material, shared):
+    """The road, pavement and facade shaders (noise requests, then the kernel) give numpy's albedo to the last bit,
+    for hits spread over the pixel footprints of near and far surfaces, every face, and the parameters of real
+    streets (one primitive for all hits, as the road in a view; a primitive per hit; one parameter row for all, as
+    ``render.render`` hands them over)."""
+    import numpy as np
+
+    from selfsup_geo.data.synthetic import materials
+    from selfsup_geo.data.synthetic.hits import Hits, Params
+    from selfsup_geo.data.synthetic.scene import FACADE, PAVEMENT, ROAD
+    from selfsup_geo.data.synthetic.world import SyntheticWorld
+
+    if material.startswith("facade"):
+        style, code = int(material[-1]), FACADE
+        shader = materials.FACADE_GENERATORS[style]
+    else:
+        code = ROAD if material == "road" else PAVEMENT
+        shader = materials.SHADER_GENERATORS[code]
+    tables = []
+    for street in range(6):
+        prims = SyntheticWorld((4, 0, street)).primitives
+        rows = prims.params[prims.material == code]
+        if material.startswith("facade"):
+            rows = rows[rows[:, 7] == style]
+        tables.append(rows)
+    table = np.concatenate(tables)
+    assert len(table) > 0
+    rng = np.random.default_rng(hash(material) % 2**32)
+    n = 20_000
+    pts = np.ascontiguousarray(rng.uniform(-20, 20, (3, n)).astype(np.float32)).T
+    uv = np.ascontiguousarray(np.stack([rng.uniform(-30, 30, n), rng.uniform(-1, 25, n)]).astype(np.float32)).T
+    fp = np.exp(rng.uniform(np.log(1e-4), np.log(2.0), n)).astype(np.float32)
+    face = rng.integers(0, 6, n)
+    if shared == "one-row":
+        params = Params.from_rows(table[:1])
+    else:
+        prim = np.zeros(n, np.int64) if shared == "one-primitive" else rng.integers(0, len(table), n)
+        params = Params(np.ascontiguousarray(table.T), prim)
+    out = {}
+    for backend in ("torch", "numba"):
+        with kernels.use_backend(backend):
+            out[backend] = materials.shade_groups([(shader, Hits(pts, face, uv, fp, params))])[0][0]
+    assert out["numba"].dtype == out["torch"].dtype == np.float32
+    assert out["numba"].shape == (3, n)
+    assert np.ascontiguousarray(out["numba"]).tobytes() == np.ascontiguousarray(out["torch"]).tobytes()
+
+
+def test_params_indices_per_hit():
+    """What a compiled shader indexes the parameter table with: one index per hit, a shared row broadcast, and a
+    clear error for a count that is neither."""
+    import numpy as np
+
+    from selfsup_geo.data.synthetic.hits import Params
+
+    table = np.arange(26, dtype=np.float32).reshape(13, 2)
+    assert Params(table, np.array([1, 0, 1])).indices(3).tolist() == [1, 0, 1]
+    assert Params.from_rows(table.T[:1]).indices(4).tolist() == [0, 0, 0, 0]
+    with pytest.raises(ValueError, match="2 primitive indices for 5 hits"):
+        Params(table, np.array([1, 0])).indices(5)

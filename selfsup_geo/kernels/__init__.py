@@ -113,11 +113,26 @@ def use_numba(*tensors: torch.Tensor) -> bool:
     return numba_enabled()
 
 
-@contextmanager
-def launch(threads: int = 1) -> Iterator[None]:
-    """Around a numba kernel call: one caller at a time, on ``threads`` threads (the calling one by default)."""
-    import numba
+class launch:
+    """``with launch(): kernel(...)``: one caller at a time, on ``threads`` threads (the calling one by default).
 
-    with _lock:
-        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-        yield
+    A class rather than a generator context manager, and numba's thread count set only when it changes: the renderer
+    enters it some 25 times per sample."""
+
+    __slots__ = ("threads",)
+    _set = threading.local()  # the count this thread last gave numba
+
+    def __init__(self, threads: int = 1) -> None:
+        self.threads = threads
+
+    def __enter__(self) -> None:
+        import numba
+
+        _lock.acquire()
+        threads = max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        if getattr(launch._set, "threads", None) != threads:
+            numba.set_num_threads(threads)
+            launch._set.threads = threads
+
+    def __exit__(self, *exc) -> None:
+        _lock.release()

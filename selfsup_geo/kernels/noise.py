@@ -33,6 +33,28 @@ def _mix(h):
     return np.float32(np.int32(h >> np.uint32(8)))
 
 
+@nb.njit(inline="always", **_jit)
+def lattice(x, y, s):
+    """``textures._lattice_noise`` of one float32 point (x, y) with seed hash ``s`` (uint32): the value noise times
+    2**24."""
+    f32 = np.float32
+    fx, fy = np.floor(x), np.floor(y)
+    hu, hv = np.uint32(np.int32(fx)), np.uint32(np.int32(fy))
+    sx, sy = x - fx, y - fy
+    sx = (sx * sx) * (f32(3.0) - sx * f32(2.0))  # smoothstep
+    sy = (sy * sy) * (f32(3.0) - sy * f32(2.0))
+    hu = np.uint32(hu * _M1)
+    hv = np.uint32(hv * _M2)
+    hv1 = np.uint32(np.uint32(hv + _M2) ^ s)
+    hv = np.uint32(hv ^ s)
+    hu1 = np.uint32(hu + _M1)
+    a, b = _mix(hu ^ hv), _mix(hu1 ^ hv)  # the four lattice corners
+    c, d = _mix(hu ^ hv1), _mix(hu1 ^ hv1)
+    top = (b - a) * sx + a
+    bottom = (d - c) * sx + c
+    return (bottom - top) * sy + top
+
+
 @nb.njit(parallel=True, **_jit)
 def fbm_sum(qu, qv, ratio, seeds, octaves, gain, counts, out):
     """out (N,) float32 <- ``textures._fbm_sum(qu, qv, ratio, seeds, octaves, gain, counts)``; seeds (N,) uint32 and
@@ -53,24 +75,7 @@ def fbm_sum(qu, qv, ratio, seeds, octaves, gain, counts, out):
         for i in nb.prange(n):
             r = ratio[i] * half if k else ratio[i]  # one exact scaling by 2**-k: numpy's k halvings
             w = min(max(r - f32(1.0), f32(0.0)), f32(1.0)) * weight  # octave_fade, times the amplitude
-            x = qu[i] * scale + du
-            y = qv[i] * scale - dv
-            fx, fy = np.floor(x), np.floor(y)
-            hu, hv = np.uint32(np.int32(fx)), np.uint32(np.int32(fy))
-            sx, sy = x - fx, y - fy
-            sx = (sx * sx) * (f32(3.0) - sx * f32(2.0))  # smoothstep
-            sy = (sy * sy) * (f32(3.0) - sy * f32(2.0))
-            s = np.uint32(seeds[i])
-            hu = np.uint32(hu * _M1)
-            hv = np.uint32(hv * _M2)
-            hv1 = np.uint32(np.uint32(hv + _M2) ^ s)
-            hv = np.uint32(hv ^ s)
-            hu1 = np.uint32(hu + _M1)
-            a, b = _mix(hu ^ hv), _mix(hu1 ^ hv)  # the four lattice corners
-            c, d = _mix(hu ^ hv1), _mix(hu1 ^ hv1)
-            top = (b - a) * sx + a
-            bottom = (d - c) * sx + c
-            value = (bottom - top) * sy + top
+            value = lattice(qu[i] * scale + du, qv[i] * scale - dv, np.uint32(seeds[i]))
             term = (value * _TO_SIGNED - f32(1.0)) * w  # w_k (2 n_k - 1)
             if k < reach[i]:
                 out[i] += term

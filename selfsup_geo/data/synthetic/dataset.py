@@ -42,7 +42,7 @@ CODE_VERSION = code_version(extra=(inspect.getsource(stereo_transform), f"numpy 
                                    # the renderer's numba kernels (bit for bit numpy's, tested; versioned all
                                    # the same)
                                    *((Path(__file__).parents[2] / "kernels" / name).read_text()
-                                     for name in ("noise.py", "raycast.py", "hits.py"))))
+                                     for name in ("noise.py", "raycast.py", "hits.py", "shaders.py"))))
 
 
 class SyntheticStreetDataset(Dataset):

@@ -47,6 +47,15 @@ class Params:
             self._cache[key] = self.table_t[j : j + 3].take(self.prim, axis=1)
         return self._cache[key]
 
+    def indices(self, n: int) -> np.ndarray:
+        """The primitive of each of the n hits, (n,) (a broadcast view when all share one, as ``from_rows`` of one
+        row gives): what a compiled shader indexes ``table_t`` with."""
+        if len(self.prim) == n:
+            return self.prim
+        if not self.single:
+            raise ValueError(f"Params: {len(self.prim)} primitive indices for {n} hits; expected {n} or one shared")
+        return np.broadcast_to(self.prim[:1], (n,))
+
     def seed(self, offset: int = 0):
         return self.col(6).astype(np.int64) + offset
 

@@ -18,6 +18,7 @@ from collections.abc import Callable, Generator, Sequence
 
 import numpy as np
 
+from ... import kernels
 from . import scene as S
 from .hits import Hits, Params
 from .textures import Fbm, NoiseBatch, filtered_box, filtered_pulse, hash2, value_noise
@@ -32,6 +33,14 @@ Shader = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], 
 
 
 ShaderGen = Generator[Sequence[Fbm], Sequence[np.ndarray], np.ndarray]
+
+
+def _kernel(name: str, *args) -> np.ndarray:
+    """Run ``selfsup_geo.kernels.shaders.<name>`` (numba, imported on first use) on the calling thread."""
+    from ...kernels import shaders
+
+    with kernels.launch():  # one thread: the renderer runs in one process per core
+        return getattr(shaders, name)(*args)
 
 
 def mix(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -51,6 +60,8 @@ def road(h: Hits) -> ShaderGen:
     x, z, fp, p = h.uv[:, 0], h.uv[:, 1], h.fp, h.p
     seed = p.seed()
     (grain,) = yield (Fbm(x, z, fp, seed, wavelength=1.5, octaves=5),)
+    if kernels.numba_enabled():  # what follows, as one pass (bit for bit)
+        return _kernel("road_albedo", x, z, fp, grain, p.table_t, p.indices(len(fp)))
     # Patch mask: very low-frequency noise thresholded with a soft (metres wide) edge.
     patch = value_noise(x / 16.0, z / 16.0, seed + 1)
     patch -= 1.0 - p.col(9)
@@ -86,6 +97,9 @@ def pavement(h: Hits) -> ShaderGen:
         Fbm(x, z, fp, seed, wavelength=1.6, octaves=5),
         Fbm(h.uv[kerb_px, 0], h.uv[kerb_px, 1], fp[kerb_px], seed_k + 7, wavelength=0.5, octaves=3),
     )
+    if kernels.numba_enabled():  # what follows, as one pass (bit for bit)
+        return _kernel("pavement_albedo", x, z, fp, top, kerb_strip, tone_n, kerb_px, kerb_n, p.table_t,
+                       p.indices(len(fp)))
     tone_n *= 0.5
     tone_n += 1.0
     tone = p.rgb(0) * tone_n
@@ -106,9 +120,13 @@ def _facade(style: int) -> Callable[[Hits], ShaderGen]:
         u, hh, fp, p = h.uv[:, 0], h.uv[:, 1], h.fp, h.p
         seed = p.seed()
         pu, pv, fu, fv, height = p.col(8), p.col(9), p.col(10), p.col(11), p.col(12)
-        win = filtered_pulse(u, pu, fu * pu, fp)
-        win *= filtered_pulse(hh - 0.8, pv, fv * pv, fp)
-        win *= filtered_box(hh, 1.0, height - 0.6, fp)
+        fast = kernels.numba_enabled()  # the passes below as two kernels (bit for bit)
+        if fast:
+            win = _kernel("facade_windows", u, hh, fp, p.table_t, p.indices(len(fp)))
+        else:
+            win = filtered_pulse(u, pu, fu * pu, fp)
+            win *= filtered_pulse(hh - 0.8, pv, fv * pv, fp)
+            win *= filtered_box(hh, 1.0, height - 0.6, fp)
         w = np.flatnonzero(win > 0)  # glass: a tone per window plus a smooth sweep of reflections
         at_w = (lambda a: a[w]) if not p.single else (lambda a: a)
         seed_w = at_w(seed)
@@ -117,6 +135,9 @@ def _facade(style: int) -> Callable[[Hits], ShaderGen]:
             Fbm(u, hh, fp, seed, wavelength=wavelength, octaves=octaves),
             Fbm(u[w], hh[w], fp[w], seed_w + 3, wavelength=4.0, octaves=2),
         )
+        if fast:
+            return _kernel("facade_albedo", style, u, hh, fp, noise, p.table_t, p.indices(len(fp)), w, sweep, win,
+                           h.face)
         wall = _WALLS[style](u, hh, fp, noise, p.rgb(0))
         cell = hash2(
             np.floor(u[w] / at_w(pu)).astype(np.int64), np.floor(hh[w] / at_w(pv)).astype(np.int64), seed_w
