@@ -6,8 +6,13 @@ mean-cross normals of one 128x416 batch are some 160 of them. A numba kernel com
 registers. The torch formulation stays the reference (tests compare the two in float64) and is what runs on a GPU,
 under ``torch.compile``, for dtypes other than float32 / float64, and wherever numba is not installed.
 
-Kernels: the mean-cross normals of L_N (:mod:`.normals`) and the synthetic renderer's fractal noise
-(:mod:`.noise`, bit for bit the numpy path, one thread: the renderer runs in one process per core).
+Kernels: the mean-cross normals of L_N (:mod:`.normals`), and the synthetic renderer's longest chains, each bit for
+bit the numpy path and on one thread (the renderer runs in one process per core): its fractal noise (:mod:`.noise`),
+ray cast (:mod:`.raycast`), per-hit geometry and lighting (:mod:`.hits`) and its largest shaders (:mod:`.shaders`).
+
+numba caches the compiled kernels beside the sources (``__pycache__``) and checks only the file that defines each
+kernel: after editing a helper that another module inlines (``hits._maximum``, ``noise.lattice``), delete the
+caches (``find selfsup_geo/kernels -name "*.nb[ci]" -delete``). An installed release has every file new.
 
 The backend is a process-wide choice:
 

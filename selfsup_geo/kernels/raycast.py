@@ -19,69 +19,123 @@ import numba as nb
 import numpy as np
 
 from ..data.synthetic import primitives as _p
+from ..data.synthetic.raycast import _EDGES  # the bounding box's 12 edges, as corner pairs
 
 _jit = {"cache": True, "error_model": "numpy"}
 _EPS = np.float32(_p._EPS)  # numpy compares float32 with a Python float in float32
 _COEFFS = 9  # per step: up to 8 intersection coefficients, and the culling depth
 
 
-def cast_program(prims: _p.Primitives, origin: np.ndarray, rects: np.ndarray, zmin: np.ndarray,
+def cast_program(prims: _p.Primitives, world_to_cam: np.ndarray, K: np.ndarray, H: int, W: int, origin: np.ndarray,
                  cull_margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """The steps of ``raycast._cast`` for one view: (S, 8) int64 rows (kind, small, noyaw, v0, v1, u0,
-    u1, primitive) and
-    (S, 9) float32 coefficients (see ``_hit``), the last the culling depth (-inf: none)."""
-    area = np.maximum(rects[:, 1] - rects[:, 0], 0) * np.maximum(rects[:, 3] - rects[:, 2], 0)
-    small = (area > 0) & (area <= _p._SMALL_AREA)
-    order = [np.flatnonzero(small & (prims.kind == k)) for k in np.unique(prims.kind[small])]
-    small_ids = np.concatenate(order) if order else np.zeros(0, np.int64)
-    large_ids = np.flatnonzero(area > _p._SMALL_AREA)
-    n_small = len(small_ids)
-    ints = np.zeros((n_small + len(large_ids), 8), np.int64)
-    coeffs = np.zeros((len(ints), _COEFFS), np.float32)
-    coeffs[:, 8] = -np.inf
-    ints[:n_small, 0] = prims.kind[small_ids]
-    ints[:n_small, 1] = 1
-    ints[:n_small, 3:7] = rects[small_ids]
-    ints[:n_small, 7] = small_ids
-    ints[n_small:, 0] = prims.kind[large_ids]
-    ints[n_small:, 3:7] = rects[large_ids]
-    ints[n_small:, 7] = large_ids
+    """The steps of ``raycast._cast`` for one view: (S, 8) int64 rows (kind, small, noyaw, v0, v1, u0, u1,
+    primitive) and (S, 9) float32 coefficients (see ``_hit``), the last the culling depth (-inf: none).
 
-    # Small primitives: float32 throughout, as _cast_batch's gathered arrays.
-    f32 = np.float32
-    ox, oy, oz = (origin - prims.center[small_ids]).astype(f32).T
-    hx, hy, hz = prims.half[small_ids].astype(f32).T
-    yaw = prims.yaw[small_ids]
-    cs, sn = np.cos(yaw).astype(f32), np.sin(yaw).astype(f32)
-    c = coeffs[:n_small]
-    kind = prims.kind[small_ids]
-    plane, box, cyl, sph = (kind == _p.PLANE), (kind == _p.BOX), (kind == _p.CYLINDER), (kind == _p.SPHERE)
-    c[plane, 0] = -oy[plane]
-    lx, lz = cs * ox - sn * oz, sn * ox + cs * oz
-    c[box, :8] = np.stack([cs, sn, -hx - lx, hx - lx, -hy - oy, hy - oy, -hz - lz, hz - lz], 1)[box]
-    c[cyl, :5] = np.stack([ox, oz, ox * ox + oz * oz - hx * hx, oy, hy], 1)[cyl]
-    c[sph, :4] = np.stack([ox, oy, oz, ox * ox + oy * oy + oz * oz - hx * hx], 1)[sph]
+    The screen rectangles are ``raycast._screen_rects``'s (the corners' matrix product stays numpy's, so the same
+    float64 values go in); the yaw's cosines are numpy's for the small primitives and ``math``'s for the large ones,
+    as the numpy path takes them."""
+    R, t = world_to_cam[:3, :3], world_to_cam[:3, 3]
+    corners = prims._corners @ R.T + t  # (M,8,3) camera frame
+    rects, zmin = _screen_rects(corners, prims.kind, float(K[0, 0]), float(K[0, 2]), float(K[1, 1]),
+                                float(K[1, 2]), H, W)  # fmt: skip
+    return _program(rects, zmin, prims.kind, origin, prims.center, prims.half, *prims._cos_sin,
+                    *prims._cos_sin_math, cull_margin)  # fmt: skip
 
-    # Large primitives: Python floats (float64), rounded to float32 where numpy meets the float32 rays.
-    kinds, halves, cos_sin = prims._lists
-    for row, m in enumerate(large_ids.tolist(), n_small):
-        rx, ry, rz = (origin - prims.center[m]).tolist()
-        hx, hy, hz = halves[m]
-        kind = kinds[m]
-        if kind == _p.PLANE:
-            coeffs[row, 0] = -ry
-        elif kind == _p.BOX:
-            cs, sn = cos_sin[m]
-            lx, lz = cs * rx - sn * rz, sn * rx + cs * rz
-            coeffs[row, :8] = (cs, sn, -hx - lx, hx - lx, -hy - ry, hy - ry, -hz - lz, hz - lz)
-            ints[row, 2] = cs == 1.0 and sn == 0.0
-        elif kind == _p.CYLINDER:
-            coeffs[row, :5] = (rx, rz, rx * rx + rz * rz - hx * hx, ry, hy)
+
+@nb.njit(**_jit)
+def _screen_rects(pts, kind, fx, cx, fy, cy, H, W):
+    """``raycast._screen_rects`` from the corners in the camera frame (M,8,3): rects (M,4) int64, zmin (M,)."""
+    M = pts.shape[0]
+    rects = np.empty((M, 4), np.int64)
+    zmin = np.empty(M)
+    near = _p._NEAR
+    for m in range(M):
+        if kind[m] == 0:  # PLANE: the whole image, never culled
+            rects[m, 0], rects[m, 1], rects[m, 2], rects[m, 3] = 0, H, 0, W
+            zmin[m] = -np.inf
+            continue
+        u_lo, u_hi, v_lo, v_hi = np.inf, -np.inf, np.inf, -np.inf
+        any_ok = False
+        z_low = np.inf
+        for c in range(20):  # the 8 corners in front of the near plane, then the 12 edges' crossings of it
+            if c < 8:
+                x, y, z = pts[m, c, 0], pts[m, c, 1], pts[m, c, 2]
+                z_low = min(z_low, z)
+                ok = z >= near
+            else:
+                i, j = _EDGES[c - 8, 0], _EDGES[c - 8, 1]
+                z1, z2 = pts[m, i, 2], pts[m, j, 2]
+                ok = (z1 - near) * (z2 - near) < 0
+                s = (near - z1) / (z2 - z1)
+                x = pts[m, i, 0] + s * (pts[m, j, 0] - pts[m, i, 0])
+                y = pts[m, i, 1] + s * (pts[m, j, 1] - pts[m, i, 1])
+                z = z1 + s * (z2 - z1)
+            if ok:
+                any_ok = True
+                u, v = fx * x / z + cx, fy * y / z + cy
+                u_lo, u_hi = min(u_lo, u), max(u_hi, u)
+                v_lo, v_hi = min(v_lo, v), max(v_hi, v)
+        if any_ok:
+            bounds = (np.floor(v_lo), np.ceil(v_hi) + 1, np.floor(u_lo), np.ceil(u_hi) + 1)
         else:
-            coeffs[row, :4] = (rx, ry, rz, rx * rx + ry * ry + rz * rz - hx * hx)
-        z_low = float(zmin[m])
-        if z_low > _p._NEAR:
-            coeffs[row, 8] = z_low * cull_margin
+            bounds = (0.0, 0.0, 0.0, 0.0)
+        for k in range(4):
+            top = H if k < 2 else W
+            rects[m, k] = np.int64(min(max(bounds[k], 0.0), top))
+        zmin[m] = z_low
+    return rects, zmin
+
+
+@nb.njit(**_jit)
+def _coefficients(c, k, ox, oy, oz, hx, hy, hz, cs, sn):
+    """c[:8] <- the intersection coefficients of a primitive of kind k (see ``_hit``), computed in the precision of
+    the arguments (compiled once per precision: float32 for the small primitives, float64 for the large ones)."""
+    if k == 0:
+        c[0] = -oy
+    elif k == 1:
+        lx, lz = cs * ox - sn * oz, sn * ox + cs * oz
+        c[0], c[1], c[2], c[3] = cs, sn, -hx - lx, hx - lx
+        c[4], c[5], c[6], c[7] = -hy - oy, hy - oy, -hz - lz, hz - lz
+    elif k == 2:
+        c[0], c[1], c[2], c[3], c[4] = ox, oz, ox * ox + oz * oz - hx * hx, oy, hy
+    else:
+        c[0], c[1], c[2], c[3] = ox, oy, oz, ox * ox + oy * oy + oz * oz - hx * hx
+
+
+@nb.njit(**_jit)
+def _program(rects, zmin, kind, origin, center, half, cos_np, sin_np, cos_math, sin_math, cull_margin):
+    """The steps of ``cast_program`` (see there): the small primitives by kind then index, then the large ones."""
+    f32 = np.float32
+    M = kind.shape[0]
+    area = np.maximum(rects[:, 1] - rects[:, 0], 0) * np.maximum(rects[:, 3] - rects[:, 2], 0)
+    order = []
+    for k in range(4):  # small ones: by kind (numpy's np.unique), then index
+        for m in range(M):
+            if kind[m] == k and 0 < area[m] <= _p._SMALL_AREA:
+                order.append(m)
+    n_small = len(order)
+    for m in range(M):
+        if area[m] > _p._SMALL_AREA:
+            order.append(m)
+    ints = np.zeros((len(order), 8), np.int64)
+    coeffs = np.zeros((len(order), _COEFFS), np.float32)
+    for row in range(len(order)):
+        m = order[row]
+        k = kind[m]
+        ints[row, 0], ints[row, 1], ints[row, 7] = k, row < n_small, m
+        ints[row, 3:7] = rects[m]
+        c = coeffs[row]
+        c[8] = -np.inf
+        if row < n_small:  # float32 throughout, as _cast_batch's gathered arrays
+            _coefficients(c, k, f32(origin[0] - center[m, 0]), f32(origin[1] - center[m, 1]),
+                          f32(origin[2] - center[m, 2]), f32(half[m, 0]), f32(half[m, 1]), f32(half[m, 2]),
+                          f32(cos_np[m]), f32(sin_np[m]))  # fmt: skip
+        else:  # Python floats (float64), rounded once where numpy meets the float32 rays
+            _coefficients(c, k, origin[0] - center[m, 0], origin[1] - center[m, 1], origin[2] - center[m, 2],
+                          half[m, 0], half[m, 1], half[m, 2], cos_math[m], sin_math[m])  # fmt: skip
+            ints[row, 2] = k == 1 and cos_math[m] == 1.0 and sin_math[m] == 0.0
+            if zmin[m] > _p._NEAR:
+                c[8] = zmin[m] * cull_margin
     return ints, coeffs
 
 

@@ -73,6 +73,12 @@ class Primitives:
         scalar ``hit_distance`` computes them)."""
         return self.kind.tolist(), self.half.tolist(), [(math.cos(a), math.sin(a)) for a in self.yaw.tolist()]
 
+    @cached_property
+    def _cos_sin_math(self) -> tuple[np.ndarray, np.ndarray]:
+        """The yaw's cosines and sines as ``math`` computes them (``_lists``), as float64 arrays (numba kernels)."""
+        yaw = self.yaw.tolist()
+        return np.array([math.cos(a) for a in yaw], np.float64), np.array([math.sin(a) for a in yaw], np.float64)
+
     def _frame_tables(self, dtype) -> tuple[np.ndarray, ...]:
         """Centre x, y, z, half sizes x, y, z, cos and sin of the yaw, each (M,) contiguous in ``dtype`` (per-hit
         gathers with ``take``)."""

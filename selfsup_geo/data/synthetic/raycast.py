@@ -94,13 +94,13 @@ def _cast(prims: Primitives, world_to_cam: np.ndarray, K: np.ndarray, H: int, W:
     x = ((np.arange(W) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
     y = ((np.arange(H) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
     R = R_c2w.astype(np.float32)
-    rects, zmin = _screen_rects(prims, world_to_cam, K, H, W)
     if kernels.numba_enabled():  # the same arithmetic as below, in one compiled pass per primitive
         from ...kernels.raycast import cast, cast_program
 
-        ints, coeffs = cast_program(prims, origin, rects, zmin, _CULL_MARGIN)
         with kernels.launch():  # one thread: the renderer runs in one process per core
+            ints, coeffs = cast_program(prims, world_to_cam, K, H, W, origin, _CULL_MARGIN)
             return (origin, *cast(x[0], y[:, 0], R, ints, coeffs))
+    rects, zmin = _screen_rects(prims, world_to_cam, K, H, W)
     dirs = np.empty((3, H, W), np.float32)  # (3,H,W): row-contiguous views
     for i in range(3):
         np.add(R[i, 0] * x, R[i, 1] * y, out=dirs[i])
