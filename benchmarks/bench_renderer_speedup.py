@@ -13,7 +13,8 @@ both alike. Per round and implementation, on one thread, after one warm-up sampl
   sensor noise, augmentation and tensor conversion.
 
 Printed: medians over the rounds of samples per wall-clock second and per CPU second of the process (the latter
-is less sensitive to other jobs on a shared machine), and new / old.
+is less sensitive to other jobs on a shared machine), and new / old; and the median (range) of the rounds' own
+new / old CPU ratios (each round renders the same samples with both trees, back to back).
 
     git worktree add --detach /tmp/renderer_old <commit>
     OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/bench_renderer_speedup.py --old /tmp/renderer_old
@@ -130,6 +131,11 @@ def main() -> None:
                 line.append(f"{clock}: old {old:6.2f}, new {new:6.2f} samples/s = {new / old:.2f}x")
                 if clock == "wall":
                     spread = {n: [round(x[0], 2) for x in rates[n][what]] for n in ("old", "new")}
+            # Each round renders the same samples with both trees, back to back: its ratio is paired, and the median
+            # of the rounds' ratios is less sensitive to a machine whose speed drifts than the ratio of medians.
+            paired = [n[1] / o[1] for o, n in zip(rates["old"][what], rates["new"][what])]
+            line.append(f"paired cpu ratio: median {statistics.median(paired):.2f}x "
+                        f"({min(paired):.2f}-{max(paired):.2f})")
             print("  ".join(line) + f"  (wall per round: old {spread['old']}, new {spread['new']})")
 
 

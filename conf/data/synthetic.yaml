@@ -4,7 +4,8 @@ _target_: selfsup_geo.data.SyntheticDataModule
 height: 128
 width: 416
 batch_size: 4
-num_workers: 2          # > 0 uses persistent workers; a sample costs 0.06-0.1 s of one core at 128x416 to render
+num_workers: 2          # > 0 uses persistent workers; a sample costs about 0.025 s of one core at 128x416 to render
+                        # with the numba kernels ([kernels] extra), 0.045 s without (AMD EPYC VM)
 num_train: 2000
 num_val: 64
 num_test: 200
