@@ -38,11 +38,24 @@ def _run(script: str, *args: str) -> str:
                                *SMALL], "relative difference 0.0e+00"),
     ("bench_renderer.py", ["--cache", "--n", "8", "--sizes", "32x96", "--step", "1"], "data raw"),
     ("bench_renderer.py", ["--views", "--n", "1", "--sizes", "16x52", "32x104"], "fixed per view"),
+    ("bench_renderer.py", ["--kernels", "--n", "2", "--sizes", "32x96"], "same tensors: True"),
     ("bench_sensor_noise.py", ["--sizes", "16x52", "--images", "1", "--repeats", "1"], "kurtosis"),
     ("profile_step.py", ["--runs", "1", "--top", "3", "data.height=32", "data.width=96", *SMALL], "full / nets-only"),
 ])
 def test_benchmark_script_runs(script, args, expected):
     assert expected in _run(script, *args)
+
+
+def test_renderer_speedup_and_its_report(tmp_path):
+    """bench_renderer_speedup.py against this tree itself (paired ratios printed), then its per-round CSV and PNG."""
+    text = _run("bench_renderer_speedup.py", "--old", str(REPO), "--sizes", "16x52", "--rounds", "2", "--n", "1")
+    assert "paired cpu ratio: median" in text
+    output = tmp_path / "speedup.txt"
+    output.write_text(text)
+    _run("renderer_speedup_report.py", str(output), "--out", str(tmp_path / "speedup.csv"))
+    rows = (tmp_path / "speedup.csv").read_text().splitlines()
+    assert rows[0].startswith("run,size,what,round") and len(rows) == 1 + 2 * 2  # dataset and render, 2 rounds
+    assert (tmp_path / "images" / "speedup.png").is_file()
 
 
 def test_sweep_report_tabulates_finished_unfinished_and_failed_trials(tmp_path):
