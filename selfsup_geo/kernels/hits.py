@@ -1,10 +1,11 @@
-"""The per-hit geometry of the renderer (``world._render`` up to the shaders: the pixels sorted by shader, hit
-points, ``surface.surface_frame``'s normals, faces and surface coordinates, the normals turned to the camera, the
-texture footprint) as numba passes, bit for bit the numpy path.
+"""The renderer's per-hit work around the shaders (``world._render``) as numba passes, bit for bit the numpy path.
 
-numpy spends some 60 passes and a dozen gathers on it; here it is a counting sort (numpy's stable argsort of the
-uint8 shader codes, the same order) and one loop over the hits. Every float32 operation is numpy's, in numpy's
-order; ``np.maximum``'s NaN is carried where numpy would carry it.
+Before the shaders: the pixels sorted by shader, hit points, ``surface.surface_frame``'s normals, faces and surface
+coordinates, the normals turned to the camera, the texture footprint (``sort_by_shader``, ``hit_geometry``). After
+them: the lighting and the scatters into the view's colour, camera-frame normals, depth and surface ids
+(``compose``). numpy spends some 80 passes and a dozen gathers and scatters on these; here they are a counting sort
+(numpy's stable argsort of the uint8 shader codes, the same order) and two loops over the hits. Every float32
+operation is numpy's, in numpy's order; ``np.maximum``'s NaN is carried where numpy would carry it.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""The renderer's ray cast (``raycast._cast``) as one numba kernel, bit for bit the numpy path.
+"""The renderer's ray cast (``raycast._cast``: screen rectangles, the per-primitive program, the intersections) in
+numba, bit for bit the numpy path.
 
 numpy intersects each large primitive with a dozen passes over its screen rectangle (and the small ones in batches
 of gathered rays); here every primitive is one loop over its rectangle that keeps each ray in registers, the rows
