@@ -280,3 +280,24 @@ def test_params_indices_per_hit():
     assert Params.from_rows(table.T[:1]).indices(4).tolist() == [0, 0, 0, 0]
     with pytest.raises(ValueError, match="2 primitive indices for 5 hits"):
         Params(table, np.array([1, 0])).indices(5)
+
+
+@numba_only
+def test_numba_renderer_in_dataloader_workers_equals_numpy_in_process():
+    """Samples rendered with the kernels in two DataLoader worker processes (forked after this process has run
+    them) are the numpy path's, tensor for tensor, moving cars included."""
+    from torch.utils.data import DataLoader
+
+    from selfsup_geo.data.synthetic.dataset import SyntheticStreetDataset
+
+    ds = SyntheticStreetDataset("train", 4, 32, 96, moving_cars=0.5)
+    with kernels.use_backend("torch"):
+        reference = [ds[i] for i in range(4)]
+    with kernels.use_backend("numba"):
+        ds[0]  # the kernels loaded here first, as the trainer's validation would before the workers start
+        samples = list(DataLoader(ds, batch_size=None, num_workers=2))
+    for expected, sample in zip(reference, samples):
+        assert expected.keys() == sample.keys()
+        for key, value in expected.items():
+            if torch.is_tensor(value):
+                assert torch.equal(value, sample[key]), key
