@@ -86,7 +86,7 @@ def road(h: Hits) -> ShaderGen:
 def pavement(h: Hits) -> ShaderGen:
     """Paving slabs with grout lines and a kerb-stone strip on top; kerb stone on the sides."""
     x, z, fp, p = h.pts[:, 0], h.pts[:, 2], h.fp, h.p
-    size, top = p.col(8), _top(h.face)
+    top = _top(h.face)
     kerb_strip = filtered_box(np.abs(x) - p.col(7), 0.0, 0.2, fp)
     # Kerb stone is seen on the sides and along the strip: elsewhere on top it is mixed in with weight 0 (exactly
     # the slab colour whatever it is), so its noise is only evaluated where it shows.
@@ -100,6 +100,7 @@ def pavement(h: Hits) -> ShaderGen:
     if kernels.numba_enabled():  # what follows, as one pass (bit for bit)
         return _kernel("pavement_albedo", x, z, fp, top, kerb_strip, tone_n, kerb_px, kerb_n, p.table_t,
                        p.indices(len(fp)))
+    size = p.col(8)
     tone_n *= 0.5
     tone_n += 1.0
     tone = p.rgb(0) * tone_n
@@ -119,11 +120,11 @@ def _facade(style: int) -> Callable[[Hits], ShaderGen]:
     def shade(h: Hits) -> ShaderGen:
         u, hh, fp, p = h.uv[:, 0], h.uv[:, 1], h.fp, h.p
         seed = p.seed()
-        pu, pv, fu, fv, height = p.col(8), p.col(9), p.col(10), p.col(11), p.col(12)
-        fast = kernels.numba_enabled()  # the passes below as two kernels (bit for bit)
+        fast = kernels.numba_enabled()  # the passes below as two kernels (bit for bit), reading the table directly
         if fast:
             win = _kernel("facade_windows", u, hh, fp, p.table_t, p.indices(len(fp)))
         else:
+            pu, pv, fu, fv, height = p.col(8), p.col(9), p.col(10), p.col(11), p.col(12)
             win = filtered_pulse(u, pu, fu * pu, fp)
             win *= filtered_pulse(hh - 0.8, pv, fv * pv, fp)
             win *= filtered_box(hh, 1.0, height - 0.6, fp)
