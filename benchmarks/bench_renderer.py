@@ -30,6 +30,9 @@ kernels (``selfsup_geo.kernels``: the noise, the ray cast and the per-hit geomet
 interleaved, CPU per sample. Until 2026-12-25 the noise was the only one (the flag was ``--noise-kernel``, still
 accepted).
 
+``--cast``: the ray cast alone (rectangles, culling, intersections), numpy against the numba kernel, interleaved,
+CPU per view, checked byte for byte.
+
 ``--views``: the CPU of one rendered view at each size, and its split into a fixed cost per view and a cost per pixel
 (``--n`` streets, best of three passes).
 
@@ -321,6 +324,36 @@ def view_mode(sizes: list[tuple[int, int]], n: int) -> None:
         print(f"  fit over the sizes: {fixed:.2f} ms fixed per view + {1e6 * per_pixel:.1f} ns per pixel")
 
 
+def cast_mode(sizes, n: int, repeats: int) -> None:
+    """The ray cast alone (``raycast._cast``: rectangles, culling, intersections) of the left camera at t of ``n``
+    streets, numpy against the numba kernel, interleaved passes (CPU per view, medians of ``repeats``), after
+    checking that both give the same rays, depths and primitives byte for byte."""
+    from selfsup_geo import kernels
+    from selfsup_geo.data.synthetic import SyntheticWorld, kitti_intrinsics
+    from selfsup_geo.data.synthetic.raycast import _cast
+
+    worlds = [SyntheticWorld.for_frames((0, 0, i), [0, -1]) for i in range(n)]
+    for H, W in sizes:
+        K = kitti_intrinsics(H, W)
+        views = [(w.primitives, w.camera_pose(0)) for w in worlds]
+        outputs = {}
+        for backend in ("torch", "numba"):
+            with kernels.use_backend(backend):
+                outputs[backend] = [_cast(p, T, K, H, W)[1:] for p, T in views]  # warm-up, compiles the kernel
+        same = all(a.tobytes() == b.tobytes() for x, y in zip(*outputs.values()) for a, b in zip(x, y))
+        times = {"torch": [], "numba": []}
+        for _ in range(repeats):
+            for backend, passes in times.items():
+                with kernels.use_backend(backend):
+                    cpu = time.process_time()
+                    for p, T in views:
+                        _cast(p, T, K, H, W)
+                    passes.append(1e3 * (time.process_time() - cpu) / n)
+        numpy_ms, numba_ms = float(np.median(times["torch"])), float(np.median(times["numba"]))
+        print(f"{H}x{W} ray cast: numpy {numpy_ms:.2f} ms, numba {numba_ms:.2f} ms of CPU per view, numba / numpy "
+              f"{numba_ms / numpy_ms:.3f} (medians of {repeats} passes over {n} streets; byte for byte: {same})")
+
+
 def kernels_mode(sizes, n: int, repeats: int) -> None:
     """The training sample rendered afresh with the renderer's numba kernels (``selfsup_geo.kernels``) and without,
     interleaved pass by pass over the same ``n`` samples (CPU per sample, medians of ``repeats`` passes), after
@@ -361,6 +394,8 @@ def main() -> None:
     parser.add_argument("--quantisation", action="store_true", help="what the 8-bit images change")
     parser.add_argument("--kernels", "--noise-kernel", action="store_true",
                         help="the training sample with the renderer's numba kernels against numpy (--n, --repeats)")
+    parser.add_argument("--cast", action="store_true",
+                        help="the ray cast alone, numpy against the numba kernel (--n streets, --repeats)")
     parser.add_argument("--views", action="store_true",
                         help="CPU per rendered view at each size and its fixed / per-pixel split (--n streets)")
     args = parser.parse_args()
@@ -375,6 +410,9 @@ def main() -> None:
         return
     if args.views:
         view_mode(sizes, args.n)
+        return
+    if args.cast:
+        cast_mode(sizes, args.n, max(args.repeats, 1))
         return
     if args.kernels:
         kernels_mode(sizes, args.n, max(args.repeats, 1))

@@ -39,6 +39,7 @@ def _run(script: str, *args: str) -> str:
     ("bench_renderer.py", ["--cache", "--n", "8", "--sizes", "32x96", "--step", "1"], "data raw"),
     ("bench_renderer.py", ["--views", "--n", "1", "--sizes", "16x52", "32x104"], "fixed per view"),
     ("bench_renderer.py", ["--kernels", "--n", "2", "--sizes", "32x96"], "same tensors: True"),
+    ("bench_renderer.py", ["--cast", "--n", "2", "--sizes", "32x96"], "byte for byte: True"),
     ("bench_sensor_noise.py", ["--sizes", "16x52", "--images", "1", "--repeats", "1"], "kurtosis"),
     ("profile_step.py", ["--runs", "1", "--top", "3", "data.height=32", "data.width=96", *SMALL], "full / nets-only"),
 ])

@@ -301,3 +301,28 @@ def test_numba_renderer_in_dataloader_workers_equals_numpy_in_process():
         for key, value in expected.items():
             if torch.is_tensor(value):
                 assert torch.equal(value, sample[key]), key
+
+
+@numba_only
+def test_numba_ray_cast_culls_as_numpy_where_a_bounding_box_is_thinner_than_its_cylinder():
+    """Where a bounding box is thinner than its primitive (the scene's cylinders had half sizes (r, h, 0) until
+    2026-12-25), a pole can be hit nearer than its box's nearest corner: numpy's culling (the rectangle shrunk to the
+    pixels that could still see the primitive) keeps such a hit at the bottom of street (0, 0, 8) at 160x608, and
+    the kernel must cull the same way (pixel by pixel it lost four pixels there)."""
+    from selfsup_geo.data.synthetic import SyntheticWorld, kitti_intrinsics
+    from selfsup_geo.data.synthetic.raycast import CYLINDER, Primitives, _screen_rects
+
+    H, W = 160, 608
+    K = kitti_intrinsics(H, W)
+    world = SyntheticWorld.for_frames((0, 0, 8), [0, -1])
+    p = world.primitives
+    half = p.half.copy()
+    half[p.kind == CYLINDER, 2] = 0.0  # the old, too thin boxes
+    prims = Primitives(p.kind, p.center, half, p.yaw, p.material, p.params)
+    T = world.camera_pose(0)
+    reference, fast = _cast_both(prims, T, K, H, W)
+    _assert_bitwise(reference[1:], fast[1:], ("dirs", "t", "primitive"))
+    t, m = reference[2], reference[3]
+    zmin = _screen_rects(prims, T, K, H, W)[1]
+    inside_box = t[159, 425] >= 0.99 * zmin[m[159, 425]]
+    assert prims.kind[m[159, 425]] == CYLINDER and not inside_box  # the case this test is about

@@ -8,7 +8,7 @@ import pytest
 from selfsup_geo import kernels
 from selfsup_geo.data import SyntheticWorld, kitti_intrinsics
 from selfsup_geo.data.synthetic import CAMERA_HEIGHT
-from selfsup_geo.data.synthetic.raycast import BOX
+from selfsup_geo.data.synthetic.raycast import BOX, CYLINDER
 from selfsup_geo.data.synthetic.scene import FACADE
 
 H, W = 64, 208
@@ -220,6 +220,16 @@ def test_render_with_the_numba_kernels_is_bit_for_bit_numpys(world, size):
         for name, a, b in zip(fast._fields, fast, reference):
             assert a.dtype == b.dtype and a.strides == b.strides, name
             assert np.ascontiguousarray(a).tobytes() == np.ascontiguousarray(b).tobytes(), name
+
+
+def test_cylinder_bounding_boxes_hold_the_cylinder():
+    """A cylinder's half sizes are (r, h, r), so its bounding box (screen rectangle, occlusion culling, ray culling)
+    holds the whole cylinder: with (r, h, 0) poles near the camera lost rows of pixels to their screen rectangle."""
+    for street in range(6):
+        p = SyntheticWorld((0, 0, street)).primitives
+        cylinders = p.kind == CYLINDER
+        assert cylinders.any()
+        np.testing.assert_array_equal(p.half[cylinders, 2], p.half[cylinders, 0])
 
 
 def test_scene_draws_match_numpy():

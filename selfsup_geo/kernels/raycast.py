@@ -7,7 +7,9 @@ of a large one inside a ``prange`` body (non-aliasing arrays, which LLVM vectori
 
 The primitives are handed over as a program: one step per primitive, in the order numpy intersects them (the small
 ones by kind, then index; then the large ones by index), each with its rectangle and a row of float32
-coefficients. The coefficients are rounded where numpy rounds them: a large primitive's (the scalar path of
+coefficients. A large primitive behind the depth buffer is culled as numpy culls it: its rectangle shrunk to the
+bounding rectangle of the pixels that could still see it (not pixel by pixel: a cylinder's bounding box is thinner
+than the cylinder, and numpy's rule is the one to match). The coefficients are rounded where numpy rounds them: a large primitive's (the scalar path of
 ``hit_distance`` / ``_box_slabs``) are computed in float64 from Python floats and rounded once, a small one's
 (``_cast_batch``) in float32 from float32 inputs; the per-ray arithmetic is then the same float32 operations in the
 same order for both. Two rules differ as numpy's do: a large primitive takes a pixel where it is strictly nearer,
@@ -211,11 +213,18 @@ def _cast_kernel(x, y, R, ints, coeffs, dirs, best_t, best_m):
                         best_m[v, u] = m
         else:
             cull = c[8]
+            if cull > -np.inf:  # occlusion culling, as numpy has it: the rectangle shrunk to the pixels that hold
+                r0, r1, c0, c1 = v1, v0, u1, u0  # nothing nearer than the primitive's bounding box can be
+                for v in range(v0, v1):
+                    for u in range(u0, u1):
+                        if best_t[v, u] > cull:
+                            r0, r1, c0, c1 = min(r0, v), max(r1, v + 1), min(c0, u), max(c1, u + 1)
+                if r0 >= r1:
+                    continue
+                v0, v1, u0, u1 = r0, r1, c0, c1
             for v in nb.prange(v0, v1):
                 for u in range(u0, u1):
-                    best = best_t[v, u]
-                    if best > cull:  # culled pixels hold something nearer than the primitive can be
-                        ok, t = _hit(kind, noyaw, c, dirs[0, v, u], dirs[1, v, u], dirs[2, v, u])
-                        if ok and t < best:
-                            best_t[v, u] = t
-                            best_m[v, u] = m
+                    ok, t = _hit(kind, noyaw, c, dirs[0, v, u], dirs[1, v, u], dirs[2, v, u])
+                    if ok and t < best_t[v, u]:
+                        best_t[v, u] = t
+                        best_m[v, u] = m

@@ -248,7 +248,8 @@ def _tree(b: _Builder, rng, layout: StreetLayout, side: int, z: float) -> None:
     x = side * (layout.road_half_width + _uniform(rng, 0.8, 1.3))
     trunk_h, r = _uniform(rng, 2.2, 3.5), _uniform(rng, 1.3, 2.3)
     base = -layout.kerb_height
-    b.add(CYLINDER, (x, base - 0.5 * trunk_h, z), (_uniform(rng, 0.12, 0.2), 0.5 * trunk_h, 0.0), 0.0, BARK,
+    trunk_r = _uniform(rng, 0.12, 0.2)
+    b.add(CYLINDER, (x, base - 0.5 * trunk_h, z), (trunk_r, 0.5 * trunk_h, trunk_r), 0.0, BARK,
           _params(rng, _jitter(rng, np.array([0.33, 0.25, 0.18]))))  # fmt: skip
     green = _jitter(rng, np.array([0.25, 0.42, 0.16]), 0.15)
     b.add(SPHERE, (x + side * 0.3, base - trunk_h - 0.7 * r, z), (r, r, r), 0.0, FOLIAGE,
@@ -261,12 +262,12 @@ def _pole(b: _Builder, rng, layout: StreetLayout, side: int, z: float) -> None:
     metal = _params(rng, _jitter(rng, np.array([0.42, 0.43, 0.45])))
     if rng.random() < 0.5:  # street light with an arm over the road
         h = _uniform(rng, 6.0, 8.0)
-        b.add(CYLINDER, (x, base - 0.5 * h, z), (0.08, 0.5 * h, 0.0), 0.0, METAL, metal)
+        b.add(CYLINDER, (x, base - 0.5 * h, z), (0.08, 0.5 * h, 0.08), 0.0, METAL, metal)
         b.box((x - side * 0.8, base - h + 0.05, z), (0.8, 0.05, 0.05), 0.0, METAL, metal)
         b.box((x - side * 1.5, base - h + 0.12, z), (0.25, 0.07, 0.12), 0.0, METAL, metal)
     else:  # traffic sign facing the traffic, slightly turned
         h = _uniform(rng, 2.2, 2.8)
-        b.add(CYLINDER, (x, base - 0.5 * h, z), (0.04, 0.5 * h, 0.0), 0.0, METAL, metal)
+        b.add(CYLINDER, (x, base - 0.5 * h, z), (0.04, 0.5 * h, 0.04), 0.0, METAL, metal)
         size = _uniform(rng, 0.3, 0.4)
         b.box((x, base - h - size, z - 0.06), (size, size, 0.02), _uniform(rng, -25, 25) * _DEG, SIGN,
               _params(rng, _SIGNS[rng.integers(len(_SIGNS))], (0.9, 0.9, 0.9)))  # fmt: skip
