@@ -231,6 +231,7 @@ def test_numba_shaders_equal_numpys_bit_for_bit(material, shared):
     from selfsup_geo.data.synthetic import materials
     from selfsup_geo.data.synthetic.hits import Hits, Params
     from selfsup_geo.data.synthetic.scene import FACADE, PAVEMENT, ROAD
+    from selfsup_geo.data.synthetic.shading import shade_groups
     from selfsup_geo.data.synthetic.world import SyntheticWorld
 
     if material.startswith("facade"):
@@ -262,7 +263,7 @@ def test_numba_shaders_equal_numpys_bit_for_bit(material, shared):
     out = {}
     for backend in ("torch", "numba"):
         with kernels.use_backend(backend):
-            out[backend] = materials.shade_groups([(shader, Hits(pts, face, uv, fp, params))])[0][0]
+            out[backend] = shade_groups([(shader, Hits(pts, face, uv, fp, params))])[0][0]
     assert out["numba"].dtype == out["torch"].dtype == np.float32
     assert out["numba"].shape == (3, n)
     assert np.ascontiguousarray(out["numba"]).tobytes() == np.ascontiguousarray(out["torch"]).tobytes()

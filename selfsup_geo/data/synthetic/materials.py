@@ -7,9 +7,9 @@ parameters (``Params``, see ``scene``; scalars when all hits share a primitive).
 
 Shaders are generators: they yield the fractal-noise requests (``Fbm``) they need, receive the values and return
 the albedo channel-major, (3,N), about [0, 1] (numpy broadcasts (3,N) by (N,) in long inner loops; (N,3) by (N,1)
-runs in loops of 3, some 20x slower). ``shade_groups`` runs the shaders of a whole view together, so that all their
-noise is evaluated in one ``NoiseBatch``. ``SHADERS`` wraps them as plain functions of (pts, face, uv, fp, p) with
-``p`` (N or 1, NUM_PARAMS) rows, returning (N,3), for ``render.render``.
+runs in loops of 3, some 20x slower). ``shading.shade_groups`` runs the shaders of a whole view together, so that
+all their noise is evaluated in one ``NoiseBatch``; ``shading.SHADERS`` wraps them as plain functions for
+``render.render``.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import numpy as np
 
 from ... import kernels
 from . import scene as S
-from .hits import Hits, Params
-from .textures import Fbm, NoiseBatch, filtered_box, filtered_pulse, hash2, value_noise
+from .hits import Hits
+from .textures import Fbm, filtered_box, filtered_pulse, hash2, value_noise
 
 # Colours as (3, 1) columns: shaders work channel-major, (3, N), which keeps numpy's inner loops long.
 _WHITE_PAINT = np.array([0.82, 0.82, 0.8], np.float32)[:, None]
@@ -258,64 +258,3 @@ SHADER_GENERATORS: dict[int, Callable[[Hits], ShaderGen]] = {
     S.PLAIN: plain,
 }
 FACADE_GENERATORS = tuple(_facade(style) for style in range(FACADE_STYLES))
-
-
-def shade_groups(jobs: Sequence[tuple[Callable[[Hits], ShaderGen], Hits]], batch_extra: Sequence[Fbm] = ()):
-    """Run shaders together: ``jobs`` (shader, hits) -> (albedos (3,N) in order, values of ``batch_extra``).
-
-    All noise requests of all shaders (and ``batch_extra``) are evaluated in one ``NoiseBatch`` per round.
-    """
-    results: list[np.ndarray | None] = [None] * len(jobs)
-    pending = []
-    for i, (shader, hits) in enumerate(jobs):
-        gen = shader(hits)
-        try:
-            pending.append((i, gen, next(gen)))
-        except StopIteration as stop:
-            results[i] = stop.value
-    extra: list[np.ndarray] = []
-    first = True
-    while pending or first:
-        batch = NoiseBatch()
-        handles = [[batch.add(r) for r in requests] for _, _, requests in pending]
-        extra_handles = [batch.add(r) for r in batch_extra] if first else []
-        values = batch.run()
-        if first:
-            extra, first = [values[h] for h in extra_handles], False
-        still = []
-        for (i, gen, _), hs in zip(pending, handles):
-            try:
-                still.append((i, gen, gen.send([values[h] for h in hs])))
-            except StopIteration as stop:
-                results[i] = stop.value
-        pending = still
-    return results, extra
-
-
-def _as_function(shader: Callable[[Hits], ShaderGen]) -> Shader:
-    def shade(pts, face, uv, fp, p):
-        hits = Hits(pts, face, uv, fp, Params.from_rows(p))
-        return shade_groups([(shader, hits)])[0][0].T
-
-    shade.__doc__ = shader.__doc__
-    return shade
-
-
-def facade(pts, face, uv, fp, p):
-    """Plaster, brick or concrete-panel walls with a grid of windows (one glass tone per window); grey roofs."""
-    p = np.broadcast_to(p, (len(uv), p.shape[1]))
-    out = np.empty((len(uv), 3), np.float32)
-    jobs, sels = [], []
-    for style in np.unique(p[:, 7]):
-        s = np.nonzero(p[:, 7] == style)[0]
-        jobs.append(
-            (FACADE_GENERATORS[int(style)], Hits(pts[s], face[s], uv[s], fp[s], Params.from_rows(p[s])))
-        )
-        sels.append(s)
-    for s, albedo in zip(sels, shade_groups(jobs)[0]):
-        out[s] = albedo.T
-    return out
-
-
-SHADERS: dict[int, Shader] = {m: _as_function(g) for m, g in SHADER_GENERATORS.items()}
-SHADERS[S.FACADE] = facade

@@ -10,9 +10,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .materials import SHADERS
 from .raycast import SURFACE_STRIDE, Primitives, cast_image, groups, surface_frame
 from .scene import NUM_MATERIALS
+from .shading import SHADERS
 from .textures import fbm, mix
 
 _HORIZON = np.array([0.80, 0.85, 0.90], np.float32)

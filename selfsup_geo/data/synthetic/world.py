@@ -10,11 +10,13 @@ from typing import NamedTuple
 import numpy as np
 
 from ... import kernels
-from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, Hits, Params, mix, shade_groups
+from .hits import Hits, Params
+from .materials import FACADE_GENERATORS, FACADE_STYLES, SHADER_GENERATORS, mix
 from .plain import check_plain_share, paint_plain
 from .raycast import BOX, PLANE, SURFACE_STRIDE, Primitives, _cast, cast_rays, surface_frame
 from .render import _CLOUD, _HORIZON, _ZENITH, Rendering, hit_frames
 from .scene import BLOCK_LENGTH, FACADE, NUM_MATERIALS, StreetLayout, generate_block, street_base
+from .shading import shade_groups
 from .textures import Fbm
 from .traffic import Traffic, build_traffic, check_moving_cars
 
